@@ -1,0 +1,1 @@
+//! dembpo: the std shell around dembpo-core.
