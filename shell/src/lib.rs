@@ -1,1 +1,5 @@
-//! dembpo: the std shell around dembpo-core.
+//! dembpo: the std shell around dembpo-core — MuJoCo environments, the NN training engine,
+//! algorithms, CLI.
+
+pub mod env;
+pub mod util;

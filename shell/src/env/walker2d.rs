@@ -1,0 +1,104 @@
+//! Walker2d-v5 (Gymnasium 1.4.0 `walker2d_v5.py`, default constructor arguments).
+//!
+//! Observation (17): qpos[1..] (z, torso angle, 6 joint angles), then qvel clipped to [−10, 10].
+//! Reward: 1 · x velocity + 1 (when healthy) − 1e-3 · ‖action‖². Terminated when unhealthy:
+//! z outside (0.8, 2.0) or angle outside (−1, 1). Reset noise U(−0.005, 0.005) on qpos and qvel.
+//! Frame skip 4 on `walker2d_v5.xml` (v5 uses its own model file, with both feet's friction 0.9).
+
+use super::mujoco_env::{Noise, Outcome, Task};
+use super::sim::Sim;
+use super::{RewardComponents, Termination};
+
+const FORWARD_REWARD_WEIGHT: f64 = 1.0;
+const CTRL_COST_WEIGHT: f64 = 1e-3;
+const HEALTHY_REWARD: f64 = 1.0;
+const HEALTHY_Z: (f64, f64) = (0.8, 2.0);
+const HEALTHY_ANGLE: (f64, f64) = (-1.0, 1.0);
+const RESET_NOISE_SCALE: f64 = 5e-3;
+const VEL_CLIP: f64 = 10.0;
+
+pub struct Walker2d;
+
+fn inside(v: f64, (lo, hi): (f64, f64)) -> bool {
+    lo < v && v < hi
+}
+
+/// `is_healthy`: obs[0] = qpos[1] = z, obs[1] = qpos[2] = angle, exactly as the true state.
+pub(super) fn healthy_obs<F: Copy + Into<f64>>(obs: &[F]) -> bool {
+    obs.len() >= 2 && inside(obs[0].into(), HEALTHY_Z) && inside(obs[1].into(), HEALTHY_ANGLE)
+}
+
+impl Task for Walker2d {
+    const ID: &'static str = "Walker2d-v5";
+    const XML: &'static str = "walker2d_v5.xml";
+    const FRAME_SKIP: usize = 4;
+
+    fn obs_dim(&self, sim: &Sim) -> usize {
+        sim.nq - 1 + sim.nv
+    }
+
+    fn observe(&self, sim: &Sim, obs: &mut [f64]) {
+        let (qpos, qvel) = (sim.data.qpos(), sim.data.qvel());
+        let (pos, vel) = obs.split_at_mut(qpos.len() - 1);
+        pos.copy_from_slice(&qpos[1..]);
+        for (o, v) in vel.iter_mut().zip(qvel) {
+            *o = v.clamp(-VEL_CLIP, VEL_CLIP);
+        }
+    }
+
+    fn reset_state(&self, sim: &Sim, noise: &mut Noise, qpos: &mut [f64], qvel: &mut [f64]) {
+        noise.add_uniform(&sim.init_qpos, RESET_NOISE_SCALE, qpos);
+        noise.add_uniform(&sim.init_qvel, RESET_NOISE_SCALE, qvel);
+    }
+
+    fn step(&mut self, sim: &mut Sim, action: &[f64]) -> Outcome {
+        let x_before = sim.data.qpos()[0];
+        sim.do_simulation(action);
+        let qpos = sim.data.qpos();
+        let x_velocity = (qpos[0] - x_before) / sim.dt();
+        let healthy = inside(qpos[1], HEALTHY_Z) && inside(qpos[2], HEALTHY_ANGLE);
+        let forward = FORWARD_REWARD_WEIGHT * x_velocity;
+        let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
+        let ctrl_cost = CTRL_COST_WEIGHT * action.iter().map(|a| a * a).sum::<f64>();
+        Outcome {
+            reward: forward + healthy_reward - ctrl_cost,
+            terminated: !healthy,
+            components: RewardComponents {
+                forward,
+                ctrl: -ctrl_cost,
+                healthy: healthy_reward,
+                x_velocity,
+                ..Default::default()
+            },
+        }
+    }
+
+    fn termination(&self) -> Termination {
+        Termination::Walker2d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn healthy_obs_boundaries() {
+        let mut obs = [0.0f64; 17];
+        obs[0] = 1.25;
+        assert!(healthy_obs(&obs));
+        for (z, ok) in [(0.8, false), (0.8 + 1e-12, true), (2.0, false), (2.0 - 1e-12, true)] {
+            obs[0] = z;
+            assert_eq!(healthy_obs(&obs), ok, "z = {z}");
+        }
+        obs[0] = 1.25;
+        for (a, ok) in [(1.0, false), (-1.0, false), (0.999, true), (-0.999, true), (f64::NAN, false)] {
+            obs[1] = a;
+            assert_eq!(healthy_obs(&obs), ok, "angle = {a}");
+        }
+        // Other coordinates do not matter for Walker2d.
+        obs[1] = 0.0;
+        obs[5] = 1e6;
+        assert!(healthy_obs(&obs));
+    }
+}
