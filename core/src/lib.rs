@@ -27,3 +27,7 @@ pub mod direction;
 pub mod weights;
 
 pub use direction::Direction;
+pub mod gaussian;
+pub mod random;
+pub mod schedule;
+pub mod w2;
