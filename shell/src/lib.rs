@@ -2,4 +2,5 @@
 //! algorithms, CLI.
 
 pub mod env;
+pub mod nn;
 pub mod util;

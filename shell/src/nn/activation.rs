@@ -1,0 +1,111 @@
+//! Hidden-layer activations: forward in place with what backward needs kept, and backward in
+//! place. The activations themselves are the core's (`dembpo_core`'s sigmoid/SiLU); this file adds
+//! only their derivatives.
+
+use super::scalar::Scalar;
+
+/// An element-wise activation (the same set, and codes, as the core's weight format).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Activation {
+    Identity,
+    Relu,
+    /// `x·σ(x)`: MBPO's dynamics activation ("swish").
+    Silu,
+    Tanh,
+}
+
+impl Activation {
+    /// Whether backward needs a second buffer besides the output (SiLU keeps `σ(z)`).
+    pub fn needs_aux(self) -> bool {
+        matches!(self, Self::Silu)
+    }
+
+    /// Turns pre-activations `values` into activations; for SiLU stores `σ(z)` into `aux`
+    /// (which must then have `values.len()` elements; it is ignored otherwise).
+    pub fn forward_train_in_place<T: Scalar>(self, values: &mut [T], aux: &mut [T]) {
+        match self {
+            Self::Identity => {}
+            Self::Relu => values.iter_mut().for_each(|v| *v = relu(*v)),
+            Self::Tanh => values.iter_mut().for_each(|v| *v = v.tanh()),
+            Self::Silu => {
+                assert_eq!(aux.len(), values.len(), "SiLU keeps σ(z) for backward");
+                for (v, s) in values.iter_mut().zip(aux.iter_mut()) {
+                    *s = v.sigmoid();
+                    *v *= *s;
+                }
+            }
+        }
+    }
+
+    /// Forward without keeping anything for backward (inference).
+    pub fn forward_in_place<T: Scalar>(self, values: &mut [T]) {
+        match self {
+            Self::Silu => values.iter_mut().for_each(|v| *v *= v.sigmoid()),
+            _ => self.forward_train_in_place(values, &mut []),
+        }
+    }
+
+    /// Turns `grad` = ∂L/∂h into ∂L/∂z, given the outputs `h` (and `aux` from forward):
+    /// ReLU `1[h > 0]`; tanh `1 − h²`; SiLU `σ + h·(1 − σ)` (= σ(z)(1 + z(1 − σ(z))), with
+    /// h = z·σ(z)).
+    pub fn backward_in_place<T: Scalar>(self, grad: &mut [T], outputs: &[T], aux: &[T]) {
+        assert_eq!(grad.len(), outputs.len());
+        match self {
+            Self::Identity => {}
+            Self::Relu => {
+                for (g, h) in grad.iter_mut().zip(outputs) {
+                    if *h <= T::ZERO {
+                        *g = T::ZERO;
+                    }
+                }
+            }
+            Self::Tanh => {
+                for (g, h) in grad.iter_mut().zip(outputs) {
+                    *g *= T::ONE - *h * *h;
+                }
+            }
+            Self::Silu => {
+                assert_eq!(aux.len(), grad.len());
+                for ((g, h), s) in grad.iter_mut().zip(outputs).zip(aux) {
+                    *g *= *s + *h * (T::ONE - *s);
+                }
+            }
+        }
+    }
+}
+
+#[inline]
+fn relu<T: Scalar>(x: T) -> T {
+    if x > T::ZERO { x } else { T::ZERO }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::gradcheck::assert_grad_close;
+
+    #[test]
+    fn derivatives_match_finite_differences() {
+        let xs: Vec<f64> = (-20..=20).map(|i| f64::from(i) * 0.37 + 0.011).collect();
+        for act in [
+            Activation::Identity,
+            Activation::Relu,
+            Activation::Silu,
+            Activation::Tanh,
+        ] {
+            // L = Σ c_i · act(x_i), so ∂L/∂x_i = c_i · act'(x_i)
+            let c: Vec<f64> = (0..xs.len()).map(|i| 0.5 + (i % 3) as f64).collect();
+            let loss = |x: &[f64]| {
+                let mut h = x.to_vec();
+                act.forward_in_place(&mut h);
+                h.iter().zip(&c).map(|(h, c)| h * c).sum::<f64>()
+            };
+            let mut h = xs.clone();
+            let mut aux = vec![0.0; xs.len()];
+            act.forward_train_in_place(&mut h, &mut aux);
+            let mut g = c.clone();
+            act.backward_in_place(&mut g, &h, &aux);
+            assert_grad_close(&format!("{act:?}"), &xs, &g, loss);
+        }
+    }
+}

@@ -1,0 +1,219 @@
+//! Adam with PyTorch's semantics, per-tensor coupled weight decay and optional global-norm
+//! gradient clipping.
+//!
+//! The update follows `torch.optim.Adam` (single-tensor path, `amsgrad=False`), step `t ≥ 1`:
+//! `g ← g + λ·θ` (coupled decay, `weight_decay=λ`); `m ← m + (1−β₁)(g − m)`;
+//! `v ← β₂·v + (1−β₂)·g²`; `θ ← θ − (lr / (1−β₁ᵗ)) · m / (√v / √(1−β₂ᵗ) + ε)` — note ε is added
+//! after the bias correction of `√v`, not inside the square root.
+//!
+//! Weight decay is coupled (added to the gradient), not decoupled as in AdamW: MBPO puts
+//! `λ·tf.nn.l2_loss(W) = λ/2·Σ W²` into the model loss (Janner et al. 2019, code `mbpo/models/fc.py`
+//! `FC.get_decays` and `bnn.py`, which adds the decays to the train loss), whose gradient is `λ·W`.
+//! The coefficient of each tensor comes from its [`super::params::TensorInfo::weight_decay`].
+//!
+//! Clipping (off by default) scales all gradients by `max_norm / (‖g‖₂ + 1e-6)` when that is
+//! below 1, before decay, as `torch.nn.utils.clip_grad_norm_` followed by `optimizer.step()`.
+
+use super::error::NnError;
+use super::params::Params;
+use super::scalar::Scalar;
+
+/// Adam's hyperparameters (defaults: PyTorch's `torch.optim.Adam`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamConfig {
+    pub lr: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    /// Global L2 norm the gradients are clipped to, if any.
+    pub max_grad_norm: Option<f64>,
+}
+
+impl AdamConfig {
+    /// PyTorch defaults with learning rate `lr` (SAC 3e-4, dynamics 1e-3, stage 2 1e-4).
+    pub fn with_lr(lr: f64) -> Self {
+        Self {
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            max_grad_norm: None,
+        }
+    }
+
+    pub fn with_max_grad_norm(mut self, max_norm: f64) -> Self {
+        self.max_grad_norm = Some(max_norm);
+        self
+    }
+}
+
+/// The moments and step count: what a snapshot must carry to resume training exactly.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdamState<T> {
+    m: Vec<T>,
+    v: Vec<T>,
+    step: u64,
+}
+
+impl<T: Scalar> AdamState<T> {
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+    pub fn len(&self) -> usize {
+        self.m.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.m.is_empty()
+    }
+    /// Copies `other` into `self` without allocating (same length).
+    pub fn copy_from(&mut self, other: &Self) -> Result<(), NnError> {
+        if self.m.len() != other.m.len() {
+            return Err(NnError::Layout("optimizer states of different sizes"));
+        }
+        self.m.copy_from_slice(&other.m);
+        self.v.copy_from_slice(&other.v);
+        self.step = other.step;
+        Ok(())
+    }
+}
+
+/// An Adam optimizer for one [`Params`] store.
+#[derive(Clone, Debug)]
+pub struct Adam<T> {
+    config: AdamConfig,
+    state: AdamState<T>,
+    /// Per-element weight decay is looked up per tensor; cached as (range end, λ) pairs.
+    decay: Vec<(usize, T)>,
+}
+
+impl<T: Scalar> Adam<T> {
+    pub fn new(config: AdamConfig, params: &Params<T>) -> Self {
+        let n = params.len();
+        let decay = params
+            .tensors()
+            .iter()
+            .map(|t| (t.id.range().end, T::from_f64(t.weight_decay)))
+            .collect();
+        Self {
+            config,
+            state: AdamState {
+                m: vec![T::ZERO; n],
+                v: vec![T::ZERO; n],
+                step: 0,
+            },
+            decay,
+        }
+    }
+
+    pub fn config(&self) -> &AdamConfig {
+        &self.config
+    }
+    pub fn set_lr(&mut self, lr: f64) {
+        self.config.lr = lr;
+    }
+    pub fn state(&self) -> &AdamState<T> {
+        &self.state
+    }
+    pub fn state_mut(&mut self) -> &mut AdamState<T> {
+        &mut self.state
+    }
+
+    /// One update of `params` from their gradients (which it leaves clipped but otherwise
+    /// unchanged; zero them before the next backward pass). Returns the gradient norm before
+    /// clipping. Allocation-free.
+    pub fn step(&mut self, params: &mut Params<T>) -> Result<f64, NnError> {
+        if params.len() != self.state.m.len() {
+            return Err(NnError::Layout(
+                "optimizer built for another parameter store",
+            ));
+        }
+        let (values, grads) = params.values_and_grads_mut();
+        let norm = grads
+            .iter()
+            .map(|g| g.to_f64() * g.to_f64())
+            .sum::<f64>()
+            .sqrt();
+        if let Some(max_norm) = self.config.max_grad_norm {
+            let coef = max_norm / (norm + 1e-6);
+            if coef < 1.0 {
+                let coef = T::from_f64(coef);
+                grads.iter_mut().for_each(|g| *g *= coef);
+            }
+        }
+        self.state.step += 1;
+        let c = &self.config;
+        let t = i32::try_from(self.state.step).unwrap_or(i32::MAX);
+        let step_size = T::from_f64(c.lr / (1.0 - c.beta1.powi(t)));
+        let bc2_sqrt = T::from_f64((1.0 - c.beta2.powi(t)).sqrt());
+        let (b1c, b2, b2c) = (
+            T::from_f64(1.0 - c.beta1),
+            T::from_f64(c.beta2),
+            T::from_f64(1.0 - c.beta2),
+        );
+        let eps = T::from_f64(c.eps);
+        let mut start = 0;
+        for &(end, decay) in &self.decay {
+            let range = start..end;
+            start = end;
+            let theta = &mut values[range.clone()];
+            let g = &grads[range.clone()];
+            let m = &mut self.state.m[range.clone()];
+            let v = &mut self.state.v[range];
+            for (((p, g), m), v) in theta.iter_mut().zip(g).zip(m).zip(v) {
+                let g = *g + decay * *p;
+                *m += b1c * (g - *m);
+                *v = b2 * *v + b2c * g * g;
+                *p -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
+            }
+        }
+        Ok(norm)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Hand-computed first steps: with bias correction, step 1 moves every parameter by
+    /// lr·sign(g) (up to ε), whatever |g|.
+    #[test]
+    fn first_step_moves_by_lr() {
+        let mut p = Params::<f64>::new(1);
+        let w = p.add_tensor("w", 3, 0.0);
+        p.value_mut(w).copy_from_slice(&[1.0, 2.0, 3.0]);
+        p.grad_mut(w).copy_from_slice(&[0.5, -10.0, 1e-3]);
+        let mut adam = Adam::new(AdamConfig::with_lr(0.1), &p);
+        adam.step(&mut p).unwrap();
+        let got = p.value(w);
+        for (g, want) in got.iter().zip([0.9, 2.1, 2.9]) {
+            assert!((g - want).abs() < 1e-5, "{got:?}");
+        }
+        // step 2 with the same gradient again moves by lr (m̂ = g, v̂ = g²)
+        adam.step(&mut p).unwrap();
+        assert!((p.value(w)[0] - 0.8).abs() < 1e-6);
+        assert_eq!(adam.state().step(), 2);
+    }
+
+    #[test]
+    fn coupled_decay_enters_the_gradient() {
+        let mut p = Params::<f64>::new(1);
+        let w = p.add_tensor("w", 1, 0.5);
+        p.value_mut(w)[0] = 2.0;
+        // g = 0 + 0.5·2 = 1 > 0 → the first step moves down by lr
+        let mut adam = Adam::new(AdamConfig::with_lr(0.01), &p);
+        adam.step(&mut p).unwrap();
+        assert!((p.value(w)[0] - 1.99).abs() < 1e-7);
+    }
+
+    #[test]
+    fn clipping_scales_to_the_max_norm() {
+        let mut p = Params::<f64>::new(1);
+        let w = p.add_tensor("w", 2, 0.0);
+        p.grad_mut(w).copy_from_slice(&[3.0, 4.0]);
+        let mut adam = Adam::new(AdamConfig::with_lr(0.0).with_max_grad_norm(1.0), &p);
+        let norm = adam.step(&mut p).unwrap();
+        assert_eq!(norm, 5.0);
+        let g = p.grad(w);
+        assert!((g[0] - 0.6).abs() < 1e-6 && (g[1] - 0.8).abs() < 1e-6);
+    }
+}

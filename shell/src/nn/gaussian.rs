@@ -1,0 +1,311 @@
+//! The Gaussian head of the dynamics ensembles and the reverse policy: a network's raw output
+//! `[E][B][2D]` (first D: mean, last D: raw log-variance, MBPO's layout) becomes a mean and a
+//! soft-bounded log-variance
+//!
+//! `lv₁ = max − softplus(max − raw)`, `logvar = min + softplus(lv₁ − min)`
+//!
+//! (Chua et al. 2018, PETS; MBPO `bnn.py`), with `max`/`min` either learnable per member and
+//! dimension (dynamics, init 0.5 / −10, DESIGN §1.2) or fixed (reverse policy, [−10, 1], §1.4).
+//! The mean is the raw output, or its tanh (reverse policy). This file adds the derivatives.
+
+use super::error::NnError;
+use super::params::{Params, TensorId};
+use super::scalar::Scalar;
+
+/// MBPO's initial log-variance bounds (`bnn.py`: `max_logvar = 0.5`, `min_logvar = −10`).
+pub const MBPO_INIT_MAX_LOGVAR: f64 = 0.5;
+pub const MBPO_INIT_MIN_LOGVAR: f64 = -10.0;
+/// MBPO's coefficient of the bound penalty `0.01·(Σ max − Σ min)` (`bnn.py`, `_compile_losses`).
+pub const MBPO_BOUND_PENALTY: f64 = 0.01;
+
+/// How the head maps the raw mean.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MeanSquash {
+    Identity,
+    /// `tanh`, for a mean that must stay in the normalised action box [−1, 1].
+    Tanh,
+}
+
+/// Where the log-variance bounds come from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LogvarBounds {
+    /// Trainable `[E][D]` tensors in the model's [`Params`].
+    Learnable {
+        max: TensorId,
+        min: TensorId,
+    },
+    Fixed {
+        max: f64,
+        min: f64,
+    },
+}
+
+/// A Gaussian head for `members` members and `dim` output dimensions.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GaussianHead {
+    members: usize,
+    dim: usize,
+    squash: MeanSquash,
+    bounds: LogvarBounds,
+}
+
+impl GaussianHead {
+    /// A head whose bounds are learnable tensors appended to `params`, initialised to
+    /// `init_max`/`init_min` (MBPO: [`MBPO_INIT_MAX_LOGVAR`], [`MBPO_INIT_MIN_LOGVAR`]).
+    pub fn learnable<T: Scalar>(
+        params: &mut Params<T>,
+        dim: usize,
+        squash: MeanSquash,
+        init_max: f64,
+        init_min: f64,
+    ) -> Self {
+        let max = params.add_tensor("max_logvar", dim, 0.0);
+        let min = params.add_tensor("min_logvar", dim, 0.0);
+        params.value_mut(max).fill(T::from_f64(init_max));
+        params.value_mut(min).fill(T::from_f64(init_min));
+        Self {
+            members: params.members(),
+            dim,
+            squash,
+            bounds: LogvarBounds::Learnable { max, min },
+        }
+    }
+
+    /// A head with fixed bounds (reverse policy: `[−10, 1]`, DESIGN §1.4).
+    pub fn fixed(members: usize, dim: usize, squash: MeanSquash, min: f64, max: f64) -> Self {
+        Self {
+            members,
+            dim,
+            squash,
+            bounds: LogvarBounds::Fixed { max, min },
+        }
+    }
+
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+    pub fn members(&self) -> usize {
+        self.members
+    }
+    pub fn squash(&self) -> MeanSquash {
+        self.squash
+    }
+    pub fn bounds(&self) -> LogvarBounds {
+        self.bounds
+    }
+
+    /// The bounds `(max, min)` that apply to member `e`, dimension `d`.
+    #[inline]
+    fn bounds_at<T: Scalar>(&self, params: &Params<T>, e: usize, d: usize) -> (T, T) {
+        match self.bounds {
+            LogvarBounds::Learnable { max, min } => (
+                params.values()[max.member_range(e)][d],
+                params.values()[min.member_range(e)][d],
+            ),
+            LogvarBounds::Fixed { max, min } => (T::from_f64(max), T::from_f64(min)),
+        }
+    }
+
+    fn rows_of(&self, raw_len: usize) -> Result<usize, NnError> {
+        let per_row = 2 * self.dim * self.members;
+        if per_row == 0 || raw_len % per_row != 0 {
+            return Err(NnError::Shape {
+                what: "Gaussian head input",
+                expected: per_row,
+                got: raw_len,
+            });
+        }
+        Ok(raw_len / per_row)
+    }
+
+    /// Writes mean and log-variance (`[E][B][D]` each) of the raw outputs `raw` (`[E][B][2D]`).
+    pub fn forward_into<T: Scalar>(
+        &self,
+        params: &Params<T>,
+        raw: &[T],
+        mean: &mut [T],
+        logvar: &mut [T],
+    ) -> Result<(), NnError> {
+        let batch = self.rows_of(raw.len())?;
+        let n = self.members * batch * self.dim;
+        if mean.len() != n || logvar.len() != n {
+            return Err(NnError::Shape {
+                what: "Gaussian head output",
+                expected: n,
+                got: mean.len(),
+            });
+        }
+        let d2 = 2 * self.dim;
+        for (row, (raw_row, (m_row, l_row))) in raw
+            .chunks_exact(d2)
+            .zip(
+                mean.chunks_exact_mut(self.dim)
+                    .zip(logvar.chunks_exact_mut(self.dim)),
+            )
+            .enumerate()
+        {
+            let e = row / batch;
+            for d in 0..self.dim {
+                m_row[d] = match self.squash {
+                    MeanSquash::Identity => raw_row[d],
+                    MeanSquash::Tanh => raw_row[d].tanh(),
+                };
+                let (hi, lo) = self.bounds_at(params, e, d);
+                l_row[d] = bound_logvar(raw_row[self.dim + d], hi, lo);
+            }
+        }
+        Ok(())
+    }
+
+    /// Back-propagates ∂L/∂mean and ∂L/∂logvar (`[E][B][D]`) to ∂L/∂raw (written into `draw`,
+    /// `[E][B][2D]`) and, for learnable bounds, accumulates ∂L/∂max and ∂L/∂min into `params`.
+    pub fn backward<T: Scalar>(
+        &self,
+        params: &mut Params<T>,
+        raw: &[T],
+        grad_mean: &[T],
+        grad_logvar: &[T],
+        draw: &mut [T],
+    ) -> Result<(), NnError> {
+        let batch = self.rows_of(raw.len())?;
+        let n = self.members * batch * self.dim;
+        if grad_mean.len() != n || grad_logvar.len() != n || draw.len() != raw.len() {
+            return Err(NnError::Shape {
+                what: "Gaussian head gradient",
+                expected: n,
+                got: grad_mean.len(),
+            });
+        }
+        let d2 = 2 * self.dim;
+        for row in 0..self.members * batch {
+            let e = row / batch;
+            let raw_row = &raw[row * d2..(row + 1) * d2];
+            for d in 0..self.dim {
+                let i = row * self.dim + d;
+                draw[row * d2 + d] = match self.squash {
+                    MeanSquash::Identity => grad_mean[i],
+                    MeanSquash::Tanh => {
+                        let t = raw_row[d].tanh();
+                        grad_mean[i] * (T::ONE - t * t)
+                    }
+                };
+                let (hi, lo) = self.bounds_at(params, e, d);
+                let (d_raw, d_max, d_min) = bound_logvar_grad(raw_row[self.dim + d], hi, lo);
+                let g = grad_logvar[i];
+                draw[row * d2 + self.dim + d] = g * d_raw;
+                if let LogvarBounds::Learnable { max, min } = self.bounds {
+                    params.grads_mut()[max.member_range(e).start + d] += g * d_max;
+                    params.grads_mut()[min.member_range(e).start + d] += g * d_min;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// MBPO's bound penalty `coef·(Σ max − Σ min)` (coef [`MBPO_BOUND_PENALTY`]); accumulates its
+    /// gradient (`+coef`, `−coef`) into `params`. Zero for fixed bounds.
+    pub fn bound_penalty_with_grad<T: Scalar>(&self, params: &mut Params<T>, coef: f64) -> f64 {
+        let LogvarBounds::Learnable { max, min } = self.bounds else {
+            return 0.0;
+        };
+        let sum = |p: &Params<T>, id| p.value(id).iter().map(|v| v.to_f64()).sum::<f64>();
+        let penalty = coef * (sum(params, max) - sum(params, min));
+        let c = T::from_f64(coef);
+        params.grad_mut(max).iter_mut().for_each(|g| *g += c);
+        params.grad_mut(min).iter_mut().for_each(|g| *g -= c);
+        penalty
+    }
+}
+
+/// The soft-bounded log-variance (TODO(core): the core's function once committed).
+#[inline]
+pub fn bound_logvar<T: Scalar>(raw: T, max: T, min: T) -> T {
+    let upper = max - (max - raw).softplus();
+    min + (upper - min).softplus()
+}
+
+/// `(∂logvar/∂raw, ∂logvar/∂max, ∂logvar/∂min)` of [`bound_logvar`]; softplus' = sigmoid.
+#[inline]
+fn bound_logvar_grad<T: Scalar>(raw: T, max: T, min: T) -> (T, T, T) {
+    let a = max - raw;
+    let upper = max - a.softplus();
+    let s_a = a.sigmoid();
+    let s_b = (upper - min).sigmoid();
+    (s_b * s_a, s_b * (T::ONE - s_a), T::ONE - s_b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::gradcheck::assert_grad_close;
+
+    fn raw_batch(n: usize) -> Vec<f64> {
+        (0..n)
+            .map(|i| ((i as f64) * 1.3).sin() * 12.0 - 3.0)
+            .collect()
+    }
+
+    fn check(head: GaussianHead, mut params: Params<f64>) {
+        let (e, b, d) = (head.members(), 4, head.dim());
+        let raw = raw_batch(e * b * 2 * d);
+        let cm: Vec<f64> = (0..e * b * d).map(|i| (i as f64 * 0.3).cos()).collect();
+        let cl: Vec<f64> = (0..e * b * d).map(|i| (i as f64 * 0.9).sin()).collect();
+        let loss = |p: &Params<f64>, raw: &[f64]| {
+            let (mut m, mut l) = (vec![0.0; e * b * d], vec![0.0; e * b * d]);
+            head.forward_into(p, raw, &mut m, &mut l).unwrap();
+            m.iter().zip(&cm).map(|(a, b)| a * b).sum::<f64>()
+                + l.iter().zip(&cl).map(|(a, b)| a * b).sum::<f64>()
+        };
+        let mut draw = vec![0.0; raw.len()];
+        head.backward(&mut params, &raw, &cm, &cl, &mut draw)
+            .unwrap();
+        assert_grad_close("head ∂raw", &raw, &draw, |r| loss(&params, r));
+        if !params.is_empty() {
+            let theta = params.values().to_vec();
+            let grads = params.grads().to_vec();
+            let mut probe = params.clone();
+            assert_grad_close("head ∂bounds", &theta, &grads, |t| {
+                probe.values_mut().copy_from_slice(t);
+                loss(&probe, &raw)
+            });
+        }
+    }
+
+    #[test]
+    fn learnable_bounds_gradients() {
+        let mut params = Params::<f64>::new(3);
+        let head = GaussianHead::learnable(&mut params, 2, MeanSquash::Identity, 0.5, -10.0);
+        // spread the bounds so both softplus branches are exercised
+        for (i, v) in params.values_mut().iter_mut().enumerate() {
+            *v += (i as f64 * 0.37).sin();
+        }
+        check(head, params);
+    }
+
+    #[test]
+    fn fixed_bounds_and_tanh_mean_gradients() {
+        check(
+            GaussianHead::fixed(1, 3, MeanSquash::Tanh, -10.0, 1.0),
+            Params::new(1),
+        );
+    }
+
+    #[test]
+    fn logvar_stays_inside_the_bounds() {
+        for raw in [-1e3, -20.0, -10.0, 0.0, 0.5, 3.0, 1e3] {
+            // soft bounds: above min always, above max only by softplus(max − min) − (max − min)
+            let lv = bound_logvar(raw, 0.5f64, -10.0);
+            assert!(lv >= -10.0 && lv < 0.5 + 3e-5, "{raw} → {lv}");
+        }
+    }
+
+    #[test]
+    fn penalty_gradient_is_plus_minus_coef() {
+        let mut params = Params::<f64>::new(2);
+        let head = GaussianHead::learnable(&mut params, 3, MeanSquash::Identity, 0.5, -10.0);
+        let p = head.bound_penalty_with_grad(&mut params, MBPO_BOUND_PENALTY);
+        assert!((p - 0.01 * (6.0 * 0.5 + 60.0)).abs() < 1e-12);
+        assert!(params.grads()[..6].iter().all(|g| *g == 0.01));
+        assert!(params.grads()[6..].iter().all(|g| *g == -0.01));
+    }
+}

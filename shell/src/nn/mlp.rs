@@ -1,0 +1,546 @@
+//! A multi-layer perceptron of ensemble-batched dense layers (`members = 1`: a plain network):
+//! hidden layers share one activation, the output layer is linear. Training passes keep their
+//! intermediates in an [`MlpWorkspace`]; inference ping-pongs through a [`PredictWorkspace`].
+//! Both are sized once for a batch capacity and reused, so steps do not allocate.
+
+use std::sync::Arc;
+
+use rand::Rng;
+
+use super::activation::Activation;
+use super::dense::{Dense, InputLayout};
+use super::error::NnError;
+use super::gemm::Gemm;
+use super::params::Params;
+use super::scalar::Scalar;
+
+/// What a network looks like.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MlpSpec {
+    /// Ensemble members (1 for a plain network).
+    pub members: usize,
+    pub inputs: usize,
+    pub hidden: Vec<usize>,
+    pub outputs: usize,
+    /// Activation after every hidden layer.
+    pub activation: Activation,
+    /// Coupled L2 coefficient per layer (`hidden.len() + 1` entries), or empty for none.
+    pub weight_decay: Vec<f64>,
+    /// Whether all members read the same input rows (twin critics) or each its own.
+    pub input_layout: InputLayout,
+}
+
+impl MlpSpec {
+    /// A plain (one-member) network without weight decay.
+    pub fn plain(inputs: usize, hidden: &[usize], outputs: usize, activation: Activation) -> Self {
+        Self {
+            members: 1,
+            inputs,
+            hidden: hidden.to_vec(),
+            outputs,
+            activation,
+            weight_decay: Vec::new(),
+            input_layout: InputLayout::PerMember,
+        }
+    }
+
+    /// An ensemble of `members` networks, each reading its own rows.
+    pub fn ensemble(
+        members: usize,
+        inputs: usize,
+        hidden: &[usize],
+        outputs: usize,
+        activation: Activation,
+    ) -> Self {
+        Self {
+            members,
+            ..Self::plain(inputs, hidden, outputs, activation)
+        }
+    }
+
+    /// With per-layer coupled weight decay (MBPO: 2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4).
+    pub fn with_weight_decay(mut self, per_layer: &[f64]) -> Self {
+        self.weight_decay = per_layer.to_vec();
+        self
+    }
+
+    /// With every member reading the same input rows.
+    pub fn with_shared_input(mut self) -> Self {
+        self.input_layout = InputLayout::Shared;
+        self
+    }
+
+    fn widths(&self) -> Vec<usize> {
+        let mut w = vec![self.inputs];
+        w.extend(&self.hidden);
+        w.push(self.outputs);
+        w
+    }
+
+    /// Multiply-adds of one forward pass of one row through one member.
+    pub fn macs_per_row(&self) -> usize {
+        self.widths().windows(2).map(|w| w[0] * w[1]).sum()
+    }
+}
+
+/// Which gradients a backward pass computes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Backward {
+    /// Accumulate ∂L/∂θ into the parameters' gradients.
+    pub params: bool,
+    /// Write ∂L/∂x into the workspace (read it with [`MlpWorkspace::input_grad`]).
+    pub input: bool,
+}
+
+impl Backward {
+    /// Parameter gradients only (ordinary training).
+    pub const PARAMS: Self = Self {
+        params: true,
+        input: false,
+    };
+    /// Input gradients only (SAC's actor loss through a critic whose weights stay put).
+    pub const INPUT: Self = Self {
+        params: false,
+        input: true,
+    };
+    pub const BOTH: Self = Self {
+        params: true,
+        input: true,
+    };
+}
+
+/// A network: its layers, its parameters (with room for extra tensors such as a Gaussian head's
+/// learnable bounds), and the GEMM backend it runs on.
+#[derive(Clone, Debug)]
+pub struct Mlp<T: Scalar> {
+    spec: MlpSpec,
+    layers: Vec<Dense>,
+    params: Params<T>,
+    gemm: Arc<dyn Gemm<T>>,
+}
+
+impl<T: Scalar> Mlp<T> {
+    /// Builds the network with PyTorch `nn.Linear` default initialisation.
+    pub fn new<R: Rng + ?Sized>(
+        spec: MlpSpec,
+        gemm: Arc<dyn Gemm<T>>,
+        rng: &mut R,
+    ) -> Result<Self, NnError> {
+        let widths = spec.widths();
+        let n_layers = widths.len() - 1;
+        if !spec.weight_decay.is_empty() && spec.weight_decay.len() != n_layers {
+            return Err(NnError::Shape {
+                what: "weight decay per layer",
+                expected: n_layers,
+                got: spec.weight_decay.len(),
+            });
+        }
+        if spec.members == 0 || widths.contains(&0) {
+            return Err(NnError::Layout("members and widths must be positive"));
+        }
+        let mut params = Params::new(spec.members);
+        let layers: Vec<Dense> = widths
+            .windows(2)
+            .enumerate()
+            .map(|(l, w)| {
+                let decay = spec.weight_decay.get(l).copied().unwrap_or(0.0);
+                Dense::new(&mut params, &format!("layer{l}"), w[0], w[1], decay)
+            })
+            .collect();
+        for layer in &layers {
+            layer.init_pytorch(&mut params, rng);
+        }
+        Ok(Self {
+            spec,
+            layers,
+            params,
+            gemm,
+        })
+    }
+
+    pub fn spec(&self) -> &MlpSpec {
+        &self.spec
+    }
+    pub fn layers(&self) -> &[Dense] {
+        &self.layers
+    }
+    pub fn params(&self) -> &Params<T> {
+        &self.params
+    }
+    pub fn params_mut(&mut self) -> &mut Params<T> {
+        &mut self.params
+    }
+    pub fn gemm(&self) -> &Arc<dyn Gemm<T>> {
+        &self.gemm
+    }
+    pub fn members(&self) -> usize {
+        self.spec.members
+    }
+    pub fn inputs(&self) -> usize {
+        self.spec.inputs
+    }
+    pub fn outputs(&self) -> usize {
+        self.spec.outputs
+    }
+    /// The activation after layer `l` (the last layer is linear).
+    pub fn activation_after(&self, l: usize) -> Activation {
+        if l + 1 == self.layers.len() {
+            Activation::Identity
+        } else {
+            self.spec.activation
+        }
+    }
+
+    /// A training workspace for batches of up to `capacity` rows per member.
+    pub fn workspace(&self, capacity: usize) -> MlpWorkspace<T> {
+        MlpWorkspace::new(self, capacity)
+    }
+
+    /// An inference workspace for batches of up to `capacity` rows per member.
+    pub fn predict_workspace(&self, capacity: usize) -> PredictWorkspace<T> {
+        PredictWorkspace::new(self, capacity)
+    }
+
+    fn check_batch(&self, x: &[T], capacity: usize) -> Result<usize, NnError> {
+        let per_row = self
+            .spec
+            .input_layout
+            .input_len(self.spec.members, 1, self.spec.inputs);
+        if x.len() % per_row != 0 {
+            return Err(NnError::Shape {
+                what: "input batch",
+                expected: per_row,
+                got: x.len(),
+            });
+        }
+        let batch = x.len() / per_row;
+        if batch > capacity {
+            return Err(NnError::BatchTooLarge { batch, capacity });
+        }
+        Ok(batch)
+    }
+
+    /// Forward pass of `x` (`[E][B][in]`, or `[B][in]` for a shared input) keeping what backward
+    /// needs; returns the outputs `[E][B][out]`.
+    pub fn forward_with_workspace<'w>(
+        &self,
+        x: &[T],
+        ws: &'w mut MlpWorkspace<T>,
+    ) -> Result<&'w [T], NnError> {
+        let batch = self.check_batch(x, ws.capacity)?;
+        ws.batch = batch;
+        ws.input[..x.len()].copy_from_slice(x);
+        ws.input_len = x.len();
+        let members = self.spec.members;
+        for (l, layer) in self.layers.iter().enumerate() {
+            let n = members * batch * layer.outputs();
+            let (before, after) = ws.outputs.split_at_mut(l);
+            let (x_l, layout) = if l == 0 {
+                (&ws.input[..ws.input_len], self.spec.input_layout)
+            } else {
+                let prev = &before[l - 1];
+                (
+                    &prev[..members * batch * layer.inputs()],
+                    InputLayout::PerMember,
+                )
+            };
+            let y = &mut after[0][..n];
+            layer.forward(&*self.gemm, &self.params, x_l, layout, batch, y);
+            let aux = &mut ws.aux[l];
+            let aux = if aux.is_empty() {
+                &mut aux[..]
+            } else {
+                &mut aux[..n]
+            };
+            self.activation_after(l).forward_train_in_place(y, aux);
+        }
+        let last = self.layers.len() - 1;
+        Ok(&ws.outputs[last][..members * batch * self.spec.outputs])
+    }
+
+    /// Backward pass from `dy` = ∂L/∂outputs of the last [`Mlp::forward_with_workspace`] on `ws`.
+    /// Parameter gradients accumulate (call [`Params::zero_grad`] between steps); the input
+    /// gradient, if asked for, is left in `ws` ([`MlpWorkspace::input_grad`]).
+    pub fn backward_with_workspace(
+        &mut self,
+        dy: &[T],
+        ws: &mut MlpWorkspace<T>,
+        what: Backward,
+    ) -> Result<(), NnError> {
+        let members = self.spec.members;
+        let batch = ws.batch;
+        let n_out = members * batch * self.spec.outputs;
+        if dy.len() != n_out {
+            return Err(NnError::Shape {
+                what: "output gradient",
+                expected: n_out,
+                got: dy.len(),
+            });
+        }
+        ws.grad[..n_out].copy_from_slice(dy);
+        for l in (0..self.layers.len()).rev() {
+            let layer = self.layers[l];
+            let n = members * batch * layer.outputs();
+            self.activation_after(l).backward_in_place(
+                &mut ws.grad[..n],
+                &ws.outputs[l][..n],
+                if ws.aux[l].is_empty() {
+                    &[]
+                } else {
+                    &ws.aux[l][..n]
+                },
+            );
+            let (x_l, layout) = if l == 0 {
+                (&ws.input[..ws.input_len], self.spec.input_layout)
+            } else {
+                (
+                    &ws.outputs[l - 1][..members * batch * layer.inputs()],
+                    InputLayout::PerMember,
+                )
+            };
+            let dx = if l == 0 {
+                what.input.then(|| &mut ws.input_grad[..ws.input_len])
+            } else {
+                Some(&mut ws.grad_next[..members * batch * layer.inputs()])
+            };
+            layer.backward(
+                &*self.gemm,
+                &mut self.params,
+                x_l,
+                layout,
+                batch,
+                &ws.grad[..n],
+                what.params,
+                dx,
+            );
+            std::mem::swap(&mut ws.grad, &mut ws.grad_next);
+        }
+        Ok(())
+    }
+
+    /// Inference: writes the outputs of `x` into `out` (`[E][B][out]`) without keeping
+    /// intermediates.
+    pub fn predict_with_workspace(
+        &self,
+        x: &[T],
+        ws: &mut PredictWorkspace<T>,
+        out: &mut [T],
+    ) -> Result<(), NnError> {
+        let batch = self.check_batch(x, ws.capacity)?;
+        let members = self.spec.members;
+        let n_out = members * batch * self.spec.outputs;
+        if out.len() != n_out {
+            return Err(NnError::Shape {
+                what: "prediction output",
+                expected: n_out,
+                got: out.len(),
+            });
+        }
+        let last = self.layers.len() - 1;
+        for (l, layer) in self.layers.iter().enumerate() {
+            let n = members * batch * layer.outputs();
+            let (src, layout): (&[T], _) = if l == 0 {
+                (x, self.spec.input_layout)
+            } else {
+                (
+                    &ws.ping[..members * batch * layer.inputs()],
+                    InputLayout::PerMember,
+                )
+            };
+            if l == last {
+                layer.forward(&*self.gemm, &self.params, src, layout, batch, out);
+            } else {
+                layer.forward(
+                    &*self.gemm,
+                    &self.params,
+                    src,
+                    layout,
+                    batch,
+                    &mut ws.pong[..n],
+                );
+                self.spec.activation.forward_in_place(&mut ws.pong[..n]);
+                std::mem::swap(&mut ws.ping, &mut ws.pong);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Buffers of one training pass, sized for `capacity` rows per member.
+#[derive(Clone, Debug)]
+pub struct MlpWorkspace<T> {
+    capacity: usize,
+    batch: usize,
+    input: Vec<T>,
+    input_len: usize,
+    outputs: Vec<Vec<T>>,
+    aux: Vec<Vec<T>>,
+    grad: Vec<T>,
+    grad_next: Vec<T>,
+    input_grad: Vec<T>,
+}
+
+impl<T: Scalar> MlpWorkspace<T> {
+    fn new(mlp: &Mlp<T>, capacity: usize) -> Self {
+        let spec = &mlp.spec;
+        let e = spec.members;
+        let widest = spec.widths().into_iter().max().unwrap_or(0);
+        let input_len = spec.input_layout.input_len(e, capacity, spec.inputs);
+        let outputs = mlp
+            .layers
+            .iter()
+            .map(|l| vec![T::ZERO; e * capacity * l.outputs()])
+            .collect();
+        let aux = (0..mlp.layers.len())
+            .map(|l| {
+                let act = mlp.activation_after(l);
+                let n = if act.needs_aux() {
+                    e * capacity * mlp.layers[l].outputs()
+                } else {
+                    0
+                };
+                vec![T::ZERO; n]
+            })
+            .collect();
+        Self {
+            capacity,
+            batch: 0,
+            input: vec![T::ZERO; input_len],
+            input_len: 0,
+            outputs,
+            aux,
+            grad: vec![T::ZERO; e * capacity * widest],
+            grad_next: vec![T::ZERO; e * capacity * widest],
+            input_grad: vec![T::ZERO; input_len],
+        }
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+    /// Rows per member of the last forward pass.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+    /// ∂L/∂x of the last backward pass that asked for it, laid out like the input.
+    pub fn input_grad(&self) -> &[T] {
+        &self.input_grad[..self.input_len]
+    }
+    /// Outputs of the last forward pass.
+    pub fn output(&self) -> &[T] {
+        let last = self.outputs.len() - 1;
+        let n = self.outputs[last].len() / self.capacity.max(1) * self.batch;
+        &self.outputs[last][..n]
+    }
+}
+
+/// Two ping-pong buffers for inference, sized for `capacity` rows per member.
+#[derive(Clone, Debug)]
+pub struct PredictWorkspace<T> {
+    capacity: usize,
+    ping: Vec<T>,
+    pong: Vec<T>,
+}
+
+impl<T: Scalar> PredictWorkspace<T> {
+    fn new(mlp: &Mlp<T>, capacity: usize) -> Self {
+        let widest = mlp.spec.hidden.iter().copied().max().unwrap_or(0);
+        let n = mlp.spec.members * capacity * widest;
+        Self {
+            capacity,
+            ping: vec![T::ZERO; n],
+            pong: vec![T::ZERO; n],
+        }
+    }
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::gemm::{MatrixMultiply, ReferenceGemm};
+    use crate::nn::gradcheck::assert_grad_close;
+    use crate::nn::init::fill_uniform;
+    use rand::SeedableRng;
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    fn check_mlp(spec: MlpSpec) {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+        let batch = 5;
+        let mut mlp = Mlp::<f64>::new(spec.clone(), Arc::new(ReferenceGemm), &mut rng).unwrap();
+        let mut x = vec![
+            0.0;
+            spec.input_layout
+                .input_len(spec.members, batch, spec.inputs)
+        ];
+        fill_uniform(&mut x, 2.0, &mut rng);
+        let mut c = vec![0.0; spec.members * batch * spec.outputs];
+        fill_uniform(&mut c, 1.0, &mut rng);
+        let loss_at = |m: &Mlp<f64>, x: &[f64]| {
+            let mut ws = m.workspace(batch);
+            let y = m.forward_with_workspace(x, &mut ws).unwrap();
+            y.iter().zip(&c).map(|(y, c)| y * c).sum::<f64>()
+        };
+        let mut ws = mlp.workspace(batch);
+        mlp.forward_with_workspace(&x, &mut ws).unwrap();
+        mlp.backward_with_workspace(&c, &mut ws, Backward::BOTH)
+            .unwrap();
+        let what = format!("{:?} {}-member", spec.activation, spec.members);
+        assert_grad_close(&format!("{what} ∂x"), &x, ws.input_grad(), |x| {
+            loss_at(&mlp, x)
+        });
+        let theta = mlp.params().values().to_vec();
+        let grads = mlp.params().grads().to_vec();
+        let mut probe = mlp.clone();
+        assert_grad_close(&format!("{what} ∂θ"), &theta, &grads, |t| {
+            probe.params_mut().values_mut().copy_from_slice(t);
+            loss_at(&probe, &x)
+        });
+        // inference agrees with the training forward pass
+        let mut pws = mlp.predict_workspace(batch);
+        let mut out = vec![0.0; c.len()];
+        mlp.predict_with_workspace(&x, &mut pws, &mut out).unwrap();
+        assert_eq!(out, ws.output());
+    }
+
+    #[test]
+    fn gradients_of_every_activation_and_layout() {
+        for act in [Activation::Relu, Activation::Silu, Activation::Tanh] {
+            check_mlp(MlpSpec::plain(4, &[6, 5], 3, act));
+            check_mlp(MlpSpec::ensemble(3, 4, &[6, 5], 3, act));
+        }
+        check_mlp(MlpSpec::ensemble(2, 4, &[6], 1, Activation::Relu).with_shared_input());
+    }
+
+    #[test]
+    fn input_only_backward_leaves_parameter_gradients_alone() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+        let spec = MlpSpec::plain(3, &[8], 1, Activation::Relu);
+        let mut mlp =
+            Mlp::<f32>::new(spec, Arc::new(MatrixMultiply::new(2).unwrap()), &mut rng).unwrap();
+        let mut ws = mlp.workspace(4);
+        mlp.forward_with_workspace(&[0.5; 12], &mut ws).unwrap();
+        mlp.backward_with_workspace(&[1.0; 4], &mut ws, Backward::INPUT)
+            .unwrap();
+        assert!(mlp.params().grads().iter().all(|g| *g == 0.0));
+        assert!(ws.input_grad().iter().any(|g| *g != 0.0));
+    }
+
+    #[test]
+    fn batches_are_checked() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+        let spec = MlpSpec::plain(3, &[8], 1, Activation::Relu);
+        let mlp = Mlp::<f64>::new(spec, Arc::new(ReferenceGemm), &mut rng).unwrap();
+        let mut ws = mlp.workspace(2);
+        assert_eq!(
+            mlp.forward_with_workspace(&[0.0; 9], &mut ws).unwrap_err(),
+            NnError::BatchTooLarge {
+                batch: 3,
+                capacity: 2
+            }
+        );
+        assert!(mlp.forward_with_workspace(&[0.0; 4], &mut ws).is_err());
+    }
+}

@@ -1,0 +1,39 @@
+//! The NN training engine: batched MLPs and ensembles with analytic gradients and Adam over a
+//! pluggable GEMM (DESIGN §2, issue 4).
+//!
+//! - [`gemm`]: the GEMM trait and its `matrixmultiply` backend.
+//! - [`params`]: flat parameter/gradient store; members, snapshots, Polyak.
+//! - [`dense`], [`activation`], [`mlp`]: layers, forward/backward, workspaces.
+//! - [`gaussian`], [`tanh_gaussian`], [`loss`], [`standardize`]: heads, losses, normalisers.
+//! - [`adam`]: the optimizer (PyTorch semantics) with coupled weight decay and clipping.
+//! - [`export`]: into the core's weight format.
+
+pub mod activation;
+pub mod adam;
+pub mod dense;
+pub mod error;
+pub mod gaussian;
+pub mod gemm;
+pub mod init;
+pub mod loss;
+pub mod mlp;
+pub mod params;
+pub mod scalar;
+pub mod standardize;
+pub mod tanh_gaussian;
+
+mod core_shim;
+#[cfg(test)]
+mod gradcheck;
+
+pub use activation::Activation;
+pub use adam::{Adam, AdamConfig, AdamState};
+pub use dense::{Dense, InputLayout};
+pub use error::NnError;
+pub use gaussian::{GaussianHead, LogvarBounds, MeanSquash};
+pub use gemm::{Gemm, MatMut, MatRef, MatrixMultiply, ReferenceGemm};
+pub use mlp::{Backward, Mlp, MlpSpec, MlpWorkspace, PredictWorkspace};
+pub use params::{Params, TensorId};
+pub use scalar::Scalar;
+pub use standardize::Standardizer;
+pub use tanh_gaussian::TanhGaussianWorkspace;

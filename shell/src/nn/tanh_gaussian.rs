@@ -1,0 +1,234 @@
+//! SAC's squashed Gaussian policy head: the actor's raw output `[B][2A]` (mean, log-std) gives
+//! `log σ = clamp(raw, −20, 2)`, `u = μ + σ·ε` with caller-drawn `ε ~ N(0, I)`
+//! (reparameterisation), the action `a = tanh(u)` in the normalised box [−1, 1], and
+//!
+//! `log π(a|s) = Σ_j [−ε_j²/2 − log σ_j − ln(2π)/2 − ln(1 − tanh² u_j)]`
+//!
+//! (Haarnoja et al. 2018, appendix C; the squash correction in the core's overflow-free form).
+//! Backward maps ∂L/∂a and ∂L/∂log π to ∂L/∂raw, holding ε fixed.
+
+use super::core_shim::{LOG_STD_MAX, LOG_STD_MIN};
+use super::error::NnError;
+use super::scalar::Scalar;
+
+/// `ln(2π)/2`.
+const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
+
+/// Buffers of one sampling pass, sized for `capacity` rows of `dim` actions.
+#[derive(Clone, Debug)]
+pub struct TanhGaussianWorkspace<T> {
+    dim: usize,
+    capacity: usize,
+    rows: usize,
+    std: Vec<T>,
+    noise: Vec<T>,
+    action: Vec<T>,
+    log_prob: Vec<T>,
+    /// 1 where the log-std clamp was inactive (gradient passes), 0 where it clipped.
+    pass: Vec<T>,
+}
+
+impl<T: Scalar> TanhGaussianWorkspace<T> {
+    pub fn new(dim: usize, capacity: usize) -> Self {
+        let n = dim * capacity;
+        Self {
+            dim,
+            capacity,
+            rows: 0,
+            std: vec![T::ZERO; n],
+            noise: vec![T::ZERO; n],
+            action: vec![T::ZERO; n],
+            log_prob: vec![T::ZERO; capacity],
+            pass: vec![T::ZERO; n],
+        }
+    }
+    /// Sampled actions `[B][A]` of the last [`sample_with_workspace`].
+    pub fn action(&self) -> &[T] {
+        &self.action[..self.rows * self.dim]
+    }
+    /// `log π(a|s)` per row of the last [`sample_with_workspace`].
+    pub fn log_prob(&self) -> &[T] {
+        &self.log_prob[..self.rows]
+    }
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+}
+
+fn rows_of(raw_len: usize, dim: usize) -> Result<usize, NnError> {
+    if dim == 0 || raw_len % (2 * dim) != 0 {
+        return Err(NnError::Shape {
+            what: "tanh-Gaussian input",
+            expected: 2 * dim,
+            got: raw_len,
+        });
+    }
+    Ok(raw_len / (2 * dim))
+}
+
+/// Samples actions and their log-probabilities from the raw actor outputs `raw` (`[B][2A]`)
+/// with the standard normal draws `noise` (`[B][A]`).
+pub fn sample_with_workspace<T: Scalar>(
+    raw: &[T],
+    noise: &[T],
+    ws: &mut TanhGaussianWorkspace<T>,
+) -> Result<(), NnError> {
+    let dim = ws.dim;
+    let rows = rows_of(raw.len(), dim)?;
+    if rows > ws.capacity {
+        return Err(NnError::BatchTooLarge {
+            batch: rows,
+            capacity: ws.capacity,
+        });
+    }
+    if noise.len() != rows * dim {
+        return Err(NnError::Shape {
+            what: "noise",
+            expected: rows * dim,
+            got: noise.len(),
+        });
+    }
+    ws.rows = rows;
+    let (lo, hi) = (
+        T::from_f64(f64::from(LOG_STD_MIN)),
+        T::from_f64(f64::from(LOG_STD_MAX)),
+    );
+    let half = T::from_f64(0.5);
+    let c = T::from_f64(HALF_LN_2PI);
+    for r in 0..rows {
+        let mut lp = T::ZERO;
+        for j in 0..dim {
+            let i = r * dim + j;
+            let mu = raw[r * 2 * dim + j];
+            let raw_ls = raw[r * 2 * dim + dim + j];
+            // torch.clamp passes the gradient on the closed interval
+            ws.pass[i] = if raw_ls >= lo && raw_ls <= hi {
+                T::ONE
+            } else {
+                T::ZERO
+            };
+            let log_std = raw_ls.max(lo).min(hi);
+            let std = log_std.exp();
+            let eps = noise[i];
+            let u = mu + std * eps;
+            ws.std[i] = std;
+            ws.noise[i] = eps;
+            ws.action[i] = u.tanh();
+            lp += -half * eps * eps - log_std - c - u.log_one_minus_tanh_sq();
+        }
+        ws.log_prob[r] = lp;
+    }
+    Ok(())
+}
+
+/// Given ∂L/∂a (`[B][A]`, e.g. from the critic's input gradient) and ∂L/∂log π (`[B]`, e.g. α/B),
+/// writes ∂L/∂raw (`[B][2A]`) for the last sample in `ws`:
+/// `∂a/∂μ = 1 − a²`, `∂a/∂log σ = (1 − a²)·σε`, `∂log π/∂μ = 2a`, `∂log π/∂log σ = 2a·σε − 1`.
+pub fn backward_with_workspace<T: Scalar>(
+    ws: &TanhGaussianWorkspace<T>,
+    grad_action: &[T],
+    grad_log_prob: &[T],
+    grad_raw: &mut [T],
+) -> Result<(), NnError> {
+    let (dim, rows) = (ws.dim, ws.rows);
+    if grad_action.len() != rows * dim
+        || grad_log_prob.len() != rows
+        || grad_raw.len() != 2 * rows * dim
+    {
+        return Err(NnError::Shape {
+            what: "tanh-Gaussian gradient",
+            expected: rows * dim,
+            got: grad_action.len(),
+        });
+    }
+    let two = T::from_f64(2.0);
+    for r in 0..rows {
+        let glp = grad_log_prob[r];
+        for j in 0..dim {
+            let i = r * dim + j;
+            let a = ws.action[i];
+            let da_du = T::ONE - a * a;
+            let se = ws.std[i] * ws.noise[i];
+            // u = μ + σε: ∂u/∂μ = 1, ∂u/∂log σ = σε; ∂ log π/∂u = 2a (from −ln(1 − tanh² u))
+            let g_u = grad_action[i] * da_du + glp * two * a;
+            grad_raw[r * 2 * dim + j] = g_u;
+            grad_raw[r * 2 * dim + dim + j] = ws.pass[i] * (g_u * se - glp);
+        }
+    }
+    Ok(())
+}
+
+/// The deterministic (evaluation) action `tanh(μ)` of raw actor outputs `[B][2A]`.
+pub fn deterministic_into<T: Scalar>(
+    raw: &[T],
+    dim: usize,
+    action: &mut [T],
+) -> Result<(), NnError> {
+    let rows = rows_of(raw.len(), dim)?;
+    if action.len() != rows * dim {
+        return Err(NnError::Shape {
+            what: "action",
+            expected: rows * dim,
+            got: action.len(),
+        });
+    }
+    for r in 0..rows {
+        for j in 0..dim {
+            action[r * dim + j] = raw[r * 2 * dim + j].tanh();
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::gradcheck::assert_grad_close;
+
+    #[test]
+    fn gradients_through_sample_and_log_prob() {
+        let (rows, dim) = (4, 3);
+        // log-stds inside the clamp, plus one below and one above it
+        let mut raw: Vec<f64> = (0..rows * 2 * dim)
+            .map(|i| (i as f64 * 0.77).sin() * 1.5)
+            .collect();
+        raw[dim] = -25.0;
+        raw[2 * dim + dim + 1] = 3.0;
+        let noise: Vec<f64> = (0..rows * dim).map(|i| (i as f64 * 1.91).cos()).collect();
+        let ca: Vec<f64> = (0..rows * dim)
+            .map(|i| 0.3 + (i as f64 * 0.5).sin())
+            .collect();
+        let cl: Vec<f64> = (0..rows).map(|r| 0.2 * r as f64 - 0.1).collect();
+        let loss = |raw: &[f64]| {
+            let mut ws = TanhGaussianWorkspace::new(dim, rows);
+            sample_with_workspace(raw, &noise, &mut ws).unwrap();
+            ws.action().iter().zip(&ca).map(|(a, c)| a * c).sum::<f64>()
+                + ws.log_prob()
+                    .iter()
+                    .zip(&cl)
+                    .map(|(l, c)| l * c)
+                    .sum::<f64>()
+        };
+        let mut ws = TanhGaussianWorkspace::new(dim, rows);
+        sample_with_workspace(&raw, &noise, &mut ws).unwrap();
+        let mut g = vec![0.0; raw.len()];
+        backward_with_workspace(&ws, &ca, &cl, &mut g).unwrap();
+        assert_grad_close("tanh-Gaussian ∂raw", &raw, &g, loss);
+    }
+
+    #[test]
+    fn log_prob_matches_the_naive_formula() {
+        let raw = [0.3f64, -0.4, -1.0, 0.2];
+        let noise = [0.7, -1.2];
+        let mut ws = TanhGaussianWorkspace::new(2, 1);
+        sample_with_workspace(&raw, &noise, &mut ws).unwrap();
+        let mut want = 0.0;
+        for j in 0..2 {
+            let (mu, ls) = (raw[j], raw[2 + j]);
+            let u = mu + ls.exp() * noise[j];
+            let normal = -0.5 * noise[j] * noise[j] - ls - 0.5 * (2.0 * std::f64::consts::PI).ln();
+            want += normal - (1.0 - u.tanh().powi(2)).ln();
+        }
+        assert!((ws.log_prob()[0] - want).abs() < 1e-12);
+    }
+}
