@@ -1,6 +1,6 @@
-//! Emits an absolute rpath to the folder holding libmujoco.so (MUJOCO_DYNAMIC_LINK_DIR, set in
-//! .cargo/config.toml), so binaries, tests and benches all run without LD_LIBRARY_PATH.
-//! A `$ORIGIN` runpath would only serve target/<profile>/dembpo, not target/<profile>/deps/*.
+// Emits an absolute rpath to the folder holding libmujoco.so (MUJOCO_DYNAMIC_LINK_DIR, set in
+// .cargo/config.toml), so binaries, tests and benches all run without LD_LIBRARY_PATH.
+// A `$ORIGIN` runpath would only serve target/<profile>/dembpo, not target/<profile>/deps/*.
 use std::path::Path;
 
 fn main() {

@@ -1,0 +1,81 @@
+//! Subcommands and argument definitions.
+
+mod env_cmd;
+mod train;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "dembpo", version, about = "DEMBPO model-based RL on MuJoCo: train, evaluate, export")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Inspect, replay and benchmark the MuJoCo environments.
+    Env {
+        #[command(subcommand)]
+        command: env_cmd::EnvCommand,
+    },
+    /// Train an agent and write a run folder.
+    Train(train::TrainArgs),
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Env { command } => env_cmd::run(command),
+        Command::Train(args) => train::run(args),
+    }
+}
+
+/// An error that comes from what the user asked for (exit code 2), as opposed to a failure while
+/// doing it (exit code 1).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BadInput(pub String);
+
+pub fn bad_input(msg: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(BadInput(msg.into()))
+}
+
+/// Library errors that mean the input was wrong.
+fn is_bad_input(err: &anyhow::Error) -> bool {
+    use dembpo::env::EnvError;
+    use dembpo::env::replay::ReplayError;
+    err.chain().any(|e| {
+        e.is::<BadInput>()
+            || matches!(
+                e.downcast_ref::<EnvError>(),
+                Some(
+                    EnvError::UnknownId { .. }
+                        | EnvError::ActionLength { .. }
+                        | EnvError::ActionNotFinite { .. }
+                        | EnvError::StateLength { .. }
+                        | EnvError::StateNotFinite { .. }
+                        | EnvError::UnsupportedOption { .. }
+                )
+            )
+            || matches!(
+                e.downcast_ref::<ReplayError>(),
+                Some(ReplayError::Parse { .. } | ReplayError::Empty { .. } | ReplayError::Shape { .. } | ReplayError::Read { .. })
+            )
+    })
+}
+
+pub fn exit_code(err: &anyhow::Error) -> u8 {
+    if is_bad_input(err) { 2 } else { 1 }
+}
+
+/// The error and its causes on one line.
+pub fn one_line(err: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in err.chain() {
+        let s = cause.to_string();
+        if !parts.iter().any(|p| p.contains(&s)) {
+            parts.push(s);
+        }
+    }
+    parts.join(": ")
+}
