@@ -40,7 +40,7 @@ impl Activation {
     /// Forward without keeping anything for backward (inference).
     pub fn forward_in_place<T: Scalar>(self, values: &mut [T]) {
         match self {
-            Self::Silu => values.iter_mut().for_each(|v| *v *= v.sigmoid()),
+            Self::Silu => values.iter_mut().for_each(|v| *v = v.silu()),
             _ => self.forward_train_in_place(values, &mut []),
         }
     }
@@ -70,6 +70,19 @@ impl Activation {
                     *g *= *s + *h * (T::ONE - *s);
                 }
             }
+        }
+    }
+}
+
+impl Activation {
+    /// The same activation in the core's weight format.
+    pub fn to_core(self) -> dembpo_core::activation::Activation {
+        use dembpo_core::activation::Activation as Core;
+        match self {
+            Self::Identity => Core::Identity,
+            Self::Relu => Core::Relu,
+            Self::Silu => Core::Silu,
+            Self::Tanh => Core::Tanh,
         }
     }
 }

@@ -12,9 +12,9 @@ use super::error::NnError;
 use super::params::{Params, TensorId};
 use super::scalar::Scalar;
 
-/// MBPO's initial log-variance bounds (`bnn.py`: `max_logvar = 0.5`, `min_logvar = −10`).
-pub const MBPO_INIT_MAX_LOGVAR: f64 = 0.5;
-pub const MBPO_INIT_MIN_LOGVAR: f64 = -10.0;
+pub use dembpo_core::gaussian::{
+    ENSEMBLE_MAX_LOGVAR_INIT, ENSEMBLE_MIN_LOGVAR_INIT, REVERSE_LOGVAR_MAX, REVERSE_LOGVAR_MIN,
+};
 /// MBPO's coefficient of the bound penalty `0.01·(Σ max − Σ min)` (`bnn.py`, `_compile_losses`).
 pub const MBPO_BOUND_PENALTY: f64 = 0.01;
 
@@ -51,7 +51,7 @@ pub struct GaussianHead {
 
 impl GaussianHead {
     /// A head whose bounds are learnable tensors appended to `params`, initialised to
-    /// `init_max`/`init_min` (MBPO: [`MBPO_INIT_MAX_LOGVAR`], [`MBPO_INIT_MIN_LOGVAR`]).
+    /// `init_max`/`init_min` (MBPO: [`ENSEMBLE_MAX_LOGVAR_INIT`], [`ENSEMBLE_MIN_LOGVAR_INIT`]).
     pub fn learnable<T: Scalar>(
         params: &mut Params<T>,
         dim: usize,
@@ -71,7 +71,7 @@ impl GaussianHead {
         }
     }
 
-    /// A head with fixed bounds (reverse policy: `[−10, 1]`, DESIGN §1.4).
+    /// A head with fixed bounds (reverse policy: [`REVERSE_LOGVAR_MIN`], [`REVERSE_LOGVAR_MAX`]).
     pub fn fixed(members: usize, dim: usize, squash: MeanSquash, min: f64, max: f64) -> Self {
         Self {
             members,
@@ -151,7 +151,7 @@ impl GaussianHead {
                     MeanSquash::Tanh => raw_row[d].tanh(),
                 };
                 let (hi, lo) = self.bounds_at(params, e, d);
-                l_row[d] = bound_logvar(raw_row[self.dim + d], hi, lo);
+                l_row[d] = T::soft_bound_logvar(raw_row[self.dim + d], hi, lo);
             }
         }
         Ok(())
@@ -217,14 +217,8 @@ impl GaussianHead {
     }
 }
 
-/// The soft-bounded log-variance (TODO(core): the core's function once committed).
-#[inline]
-pub fn bound_logvar<T: Scalar>(raw: T, max: T, min: T) -> T {
-    let upper = max - (max - raw).softplus();
-    min + (upper - min).softplus()
-}
-
-/// `(∂logvar/∂raw, ∂logvar/∂max, ∂logvar/∂min)` of [`bound_logvar`]; softplus' = sigmoid.
+/// `(∂logvar/∂raw, ∂logvar/∂max, ∂logvar/∂min)` of the core's `soft_bound_logvar`
+/// (`lv₁ = max − softplus(max − raw)`, `logvar = min + softplus(lv₁ − min)`); softplus' = σ.
 #[inline]
 fn bound_logvar_grad<T: Scalar>(raw: T, max: T, min: T) -> (T, T, T) {
     let a = max - raw;
@@ -294,7 +288,7 @@ mod tests {
     fn logvar_stays_inside_the_bounds() {
         for raw in [-1e3, -20.0, -10.0, 0.0, 0.5, 3.0, 1e3] {
             // soft bounds: above min always, above max only by softplus(max − min) − (max − min)
-            let lv = bound_logvar(raw, 0.5f64, -10.0);
+            let lv = f64::soft_bound_logvar(raw, 0.5, -10.0);
             assert!(lv >= -10.0 && lv < 0.5 + 3e-5, "{raw} → {lv}");
         }
     }

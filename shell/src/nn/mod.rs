@@ -22,7 +22,6 @@ pub mod scalar;
 pub mod standardize;
 pub mod tanh_gaussian;
 
-mod core_shim;
 #[cfg(test)]
 mod gradcheck;
 

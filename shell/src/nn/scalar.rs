@@ -1,8 +1,11 @@
 //! The floating-point element type of the engine: `f32` for training, `f64` for the
 //! finite-difference gradient checks. Everything numeric in `nn` is generic over [`Scalar`].
 //!
-//! The element-wise functions that the core owns (sigmoid, SiLU, softplus) are reached through
-//! this trait so that the `f32` path calls `dembpo_core` itself.
+//! The math that the core owns (sigmoid, softplus, the soft log-variance bound, the tanh squash
+//! correction and tanh-Gaussian sample, W2²) is reached through this trait, so that the `f32`
+//! path — the one that trains — calls `dembpo_core` itself. The core defines these in `f32`
+//! only; the `f64` implementations below are the same formulas transcribed for the gradient
+//! checks, and a test pins each of them to the core's `f32` value.
 
 use core::fmt::Debug;
 use core::iter::Sum;
@@ -45,14 +48,31 @@ pub trait Scalar:
     fn is_finite(self) -> bool;
     /// Logistic sigmoid, the core's definition.
     fn sigmoid(self) -> Self;
+    /// SiLU `x·σ(x)`, the core's definition.
+    #[inline]
+    fn silu(self) -> Self {
+        self * self.sigmoid()
+    }
     /// Softplus `ln(1 + eˣ)`, the core's definition.
     fn softplus(self) -> Self;
     /// `ln(1 − tanh²(u))` in the overflow-free form, the core's definition (the tanh squash
     /// correction of SAC's log-probability).
     fn log_one_minus_tanh_sq(self) -> Self;
     /// `W2²` between two diagonal Gaussians given means and standard deviations, the core's
-    /// closed form.
+    /// closed form (NaN where the core rejects a standard deviation).
     fn w2_squared_diag(mean_a: &[Self], std_a: &[Self], mean_b: &[Self], std_b: &[Self]) -> Self;
+    /// The soft-bounded log-variance `min + softplus(max − softplus(max − raw) − min)`, the
+    /// core's definition.
+    fn soft_bound_logvar(raw: Self, max: Self, min: Self) -> Self;
+    /// One row of a reparameterised tanh-Gaussian sample: writes `tanh(mean + e^{log_std}·eps)`
+    /// into `action` and returns the log-probability, the core's definition (`log_std` already
+    /// clamped).
+    fn tanh_gaussian_sample_row(
+        mean: &[Self],
+        log_std: &[Self],
+        eps: &[Self],
+        action: &mut [Self],
+    ) -> Self;
 }
 
 macro_rules! float_ops {
@@ -96,6 +116,8 @@ macro_rules! float_ops {
     };
 }
 
+use dembpo_core::{activation as core_act, gaussian as core_gauss, w2 as core_w2};
+
 impl Scalar for f32 {
     const ZERO: Self = 0.0;
     const ONE: Self = 1.0;
@@ -110,22 +132,40 @@ impl Scalar for f32 {
     float_ops!();
     #[inline]
     fn sigmoid(self) -> Self {
-        super::core_shim::sigmoid(self)
+        core_act::sigmoid(self)
+    }
+    #[inline]
+    fn silu(self) -> Self {
+        core_act::silu(self)
     }
     #[inline]
     fn softplus(self) -> Self {
-        super::core_shim::softplus(self)
+        core_act::softplus(self)
     }
     #[inline]
     fn log_one_minus_tanh_sq(self) -> Self {
-        super::core_shim::log_one_minus_tanh_sq(self)
+        core_gauss::tanh_log_det(self)
     }
     #[inline]
     fn w2_squared_diag(mean_a: &[Self], std_a: &[Self], mean_b: &[Self], std_b: &[Self]) -> Self {
-        super::core_shim::w2_squared_diag(mean_a, std_a, mean_b, std_b)
+        core_w2::w2_squared_diag(mean_a, std_a, mean_b, std_b).unwrap_or(f32::NAN)
+    }
+    #[inline]
+    fn soft_bound_logvar(raw: Self, max: Self, min: Self) -> Self {
+        core_gauss::soft_bound_logvar(raw, max, min)
+    }
+    #[inline]
+    fn tanh_gaussian_sample_row(
+        mean: &[Self],
+        log_std: &[Self],
+        eps: &[Self],
+        action: &mut [Self],
+    ) -> Self {
+        core_gauss::tanh_gaussian_sample_into(mean, log_std, eps, action)
     }
 }
 
+/// `f64` transcriptions of the core's `f32` definitions, for the gradient checks only.
 impl Scalar for f64 {
     const ZERO: Self = 0.0;
     const ONE: Self = 1.0;
@@ -138,8 +178,6 @@ impl Scalar for f64 {
         self
     }
     float_ops!();
-    /// The core defines its sigmoid in `f32` only; this is the same branch-split formula in
-    /// `f64`, used only by the gradient checks (see `super::core_shim::sigmoid`).
     #[inline]
     fn sigmoid(self) -> Self {
         if self >= 0.0 {
@@ -151,19 +189,81 @@ impl Scalar for f64 {
     }
     #[inline]
     fn softplus(self) -> Self {
-        super::core_shim::softplus_f64(self)
+        core_act::softplus_f64(self)
     }
-    /// f64 twin of the core's f32 function (gradient checks only).
     #[inline]
     fn log_one_minus_tanh_sq(self) -> Self {
-        2.0 * (core::f64::consts::LN_2 - self - (-2.0 * self).softplus())
+        2.0 * (core::f64::consts::LN_2 - self - Scalar::softplus(-2.0 * self))
     }
-    /// f64 twin of the core's f32 closed form (gradient checks only).
     fn w2_squared_diag(mean_a: &[Self], std_a: &[Self], mean_b: &[Self], std_b: &[Self]) -> Self {
         let mut acc = 0.0;
         for i in 0..mean_a.len() {
             acc += (mean_a[i] - mean_b[i]).powi(2) + (std_a[i] - std_b[i]).powi(2);
         }
         acc
+    }
+    #[inline]
+    fn soft_bound_logvar(raw: Self, max: Self, min: Self) -> Self {
+        let upper = max - Scalar::softplus(max - raw);
+        min + Scalar::softplus(upper - min)
+    }
+    fn tanh_gaussian_sample_row(
+        mean: &[Self],
+        log_std: &[Self],
+        eps: &[Self],
+        action: &mut [Self],
+    ) -> Self {
+        let half_ln_2pi = 0.5 * (2.0 * core::f64::consts::PI).ln();
+        let mut logp = 0.0;
+        for (((a, &m), &ls), &e) in action.iter_mut().zip(mean).zip(log_std).zip(eps) {
+            let u = m + ls.exp() * e;
+            *a = u.tanh();
+            logp += -0.5 * e * e - ls - half_ln_2pi - u.log_one_minus_tanh_sq();
+        }
+        logp
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The f64 transcriptions agree with the core's f32 definitions to f32 precision.
+    #[test]
+    fn f64_twins_match_the_core() {
+        let close = |a: f32, b: f64, what: &str| {
+            let tol = 1e-6 * (1.0 + b.abs());
+            assert!(
+                (f64::from(a) - b).abs() <= tol,
+                "{what}: core {a} vs f64 {b}"
+            );
+        };
+        for i in -40..=40 {
+            let x = f64::from(i) * 0.61 + 0.013;
+            let xf = x as f32;
+            close(xf.sigmoid(), f64::from(xf).sigmoid(), "sigmoid");
+            close(xf.softplus(), f64::from(xf).softplus(), "softplus");
+            close(
+                xf.log_one_minus_tanh_sq(),
+                f64::from(xf).log_one_minus_tanh_sq(),
+                "tanh_log_det",
+            );
+            close(
+                f32::soft_bound_logvar(xf, 0.5, -10.0),
+                f64::soft_bound_logvar(f64::from(xf), 0.5, -10.0),
+                "soft_bound_logvar",
+            );
+        }
+        let (m, ls, e) = ([0.3f32, -1.2], [-0.5f32, 0.7], [0.9f32, -0.4]);
+        let mut a32 = [0.0f32; 2];
+        let lp32 = f32::tanh_gaussian_sample_row(&m, &ls, &e, &mut a32);
+        let up = |v: [f32; 2]| v.map(f64::from);
+        let mut a64 = [0.0f64; 2];
+        let lp64 = f64::tanh_gaussian_sample_row(&up(m), &up(ls), &up(e), &mut a64);
+        close(lp32, lp64, "tanh-Gaussian log-prob");
+        close(a32[1], a64[1], "tanh-Gaussian action");
+        let w32 = f32::w2_squared_diag(&m, &[0.5, 1.0], &ls, &[2.0, 0.1]);
+        let w64 = f64::w2_squared_diag(&up(m), &[0.5, 1.0], &up(ls), &[2.0, 0.1]);
+        close(w32, w64, "w2²");
     }
 }

@@ -7,12 +7,10 @@
 //! (Haarnoja et al. 2018, appendix C; the squash correction in the core's overflow-free form).
 //! Backward maps ∂L/∂a and ∂L/∂log π to ∂L/∂raw, holding ε fixed.
 
-use super::core_shim::{LOG_STD_MAX, LOG_STD_MIN};
+use dembpo_core::gaussian::{LOG_STD_MAX, LOG_STD_MIN};
+
 use super::error::NnError;
 use super::scalar::Scalar;
-
-/// `ln(2π)/2`.
-const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
 
 /// Buffers of one sampling pass, sized for `capacity` rows of `dim` actions.
 #[derive(Clone, Debug)]
@@ -20,6 +18,7 @@ pub struct TanhGaussianWorkspace<T> {
     dim: usize,
     capacity: usize,
     rows: usize,
+    log_std: Vec<T>,
     std: Vec<T>,
     noise: Vec<T>,
     action: Vec<T>,
@@ -35,6 +34,7 @@ impl<T: Scalar> TanhGaussianWorkspace<T> {
             dim,
             capacity,
             rows: 0,
+            log_std: vec![T::ZERO; n],
             std: vec![T::ZERO; n],
             noise: vec![T::ZERO; n],
             action: vec![T::ZERO; n],
@@ -93,30 +93,28 @@ pub fn sample_with_workspace<T: Scalar>(
         T::from_f64(f64::from(LOG_STD_MIN)),
         T::from_f64(f64::from(LOG_STD_MAX)),
     );
-    let half = T::from_f64(0.5);
-    let c = T::from_f64(HALF_LN_2PI);
     for r in 0..rows {
-        let mut lp = T::ZERO;
-        for j in 0..dim {
+        let row = r * dim..(r + 1) * dim;
+        let raw_row = &raw[2 * r * dim..2 * (r + 1) * dim];
+        let (mean, raw_log_std) = raw_row.split_at(dim);
+        for (j, &ls) in raw_log_std.iter().enumerate() {
             let i = r * dim + j;
-            let mu = raw[r * 2 * dim + j];
-            let raw_ls = raw[r * 2 * dim + dim + j];
             // torch.clamp passes the gradient on the closed interval
-            ws.pass[i] = if raw_ls >= lo && raw_ls <= hi {
+            ws.pass[i] = if ls >= lo && ls <= hi {
                 T::ONE
             } else {
                 T::ZERO
             };
-            let log_std = raw_ls.max(lo).min(hi);
-            let std = log_std.exp();
-            let eps = noise[i];
-            let u = mu + std * eps;
-            ws.std[i] = std;
-            ws.noise[i] = eps;
-            ws.action[i] = u.tanh();
-            lp += -half * eps * eps - log_std - c - u.log_one_minus_tanh_sq();
+            ws.log_std[i] = ls.max(lo).min(hi);
+            ws.std[i] = ws.log_std[i].exp();
         }
-        ws.log_prob[r] = lp;
+        ws.noise[row.clone()].copy_from_slice(&noise[row.clone()]);
+        ws.log_prob[r] = T::tanh_gaussian_sample_row(
+            mean,
+            &ws.log_std[row.clone()],
+            &noise[row.clone()],
+            &mut ws.action[row],
+        );
     }
     Ok(())
 }
