@@ -219,7 +219,7 @@ mod tests {
                 logvar: &mut glb,
             }),
         );
-        let mut loss = |ma: &[f64], la: &[f64], mb: &[f64], lb: &[f64]| {
+        let loss = |ma: &[f64], la: &[f64], mb: &[f64], lb: &[f64]| {
             let (mut sa, mut sb) = (vec![0.0; n], vec![0.0; n]);
             w2_squared_with_grad(
                 DiagGaussians {

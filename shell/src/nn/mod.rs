@@ -4,6 +4,7 @@
 //! - [`gemm`]: the GEMM trait and its `matrixmultiply` backend.
 //! - [`params`]: flat parameter/gradient store; members, snapshots, Polyak.
 //! - [`dense`], [`activation`], [`mlp`]: layers, forward/backward, workspaces.
+//! - [`ensemble`]: the probabilistic dynamics ensemble (MBPO NLL training step).
 //! - [`gaussian`], [`tanh_gaussian`], [`loss`], [`standardize`]: heads, losses, normalisers.
 //! - [`adam`]: the optimizer (PyTorch semantics) with coupled weight decay and clipping.
 //! - [`export`]: into the core's weight format.
@@ -11,6 +12,7 @@
 pub mod activation;
 pub mod adam;
 pub mod dense;
+pub mod ensemble;
 pub mod error;
 pub mod gaussian;
 pub mod gemm;
@@ -28,6 +30,7 @@ mod gradcheck;
 pub use activation::Activation;
 pub use adam::{Adam, AdamConfig, AdamState};
 pub use dense::{Dense, InputLayout};
+pub use ensemble::{EnsembleSpec, GaussianEnsemble, NllStats};
 pub use error::NnError;
 pub use gaussian::{GaussianHead, LogvarBounds, MeanSquash};
 pub use gemm::{Gemm, MatMut, MatRef, MatrixMultiply, ReferenceGemm};
