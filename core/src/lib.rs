@@ -27,7 +27,19 @@ pub mod direction;
 pub mod weights;
 
 pub use direction::Direction;
+pub mod actor;
+pub(crate) mod dense;
+pub mod ensemble;
 pub mod gaussian;
+pub mod mlp;
+pub mod network;
 pub mod random;
+pub mod reverse;
 pub mod schedule;
 pub mod w2;
+
+pub use actor::TanhGaussianActor;
+pub use ensemble::{EliteChoice, Ensemble};
+pub use mlp::Mlp;
+pub use network::InferenceError;
+pub use reverse::ReversePolicy;

@@ -249,14 +249,6 @@ pub(crate) fn f32_at(bytes: &[u8], i: usize) -> f32 {
     f32::from_le_bytes([c[0], c[1], c[2], c[3]])
 }
 
-/// Decodes little-endian f32s from `bytes` into `out` (`out.len()` values).
-#[inline]
-pub(crate) fn f32s_into(bytes: &[u8], out: &mut [f32]) {
-    for (o, c) in out.iter_mut().zip(bytes.chunks_exact(4)) {
-        *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,0 +1,325 @@
+//! Probabilistic dynamics ensemble inference (DESIGN §1.2): E members, each an MLP with a
+//! Gaussian head of 2·T outputs `[mean, raw log-variance]` in *standardised target units*;
+//! per-member learned `max_logvar`/`min_logvar` soft bounds ([`soft_bound_logvar`]); an input
+//! normaliser over `(s, a)` and a target normaliser over `[Δs, r]`.
+//!
+//! Units: [`Ensemble::member_gaussian_into`], [`Ensemble::all_members_into`] and
+//! [`Ensemble::elite_disagreement`] work in standardised target units (where stage 2 measures
+//! W2); [`Ensemble::step_into`] de-standardises (`y = mean_T + std_T·ŷ`) and returns the other
+//! end of the transition `known_state + y[..S]` and the reward `y[S]` — the successor for a
+//! forward model, the predecessor for a backward model.
+
+use crate::direction::Direction;
+use crate::gaussian::{soft_bound_logvar, std_from_logvar};
+use crate::network::{InferenceError, Network};
+use crate::random::{fill_standard_normal, uniform_index};
+use crate::w2::w2_diag;
+use crate::weights::decode::f32_at;
+use crate::weights::{NetworkKind, WeightError};
+use rand_core::RngCore;
+
+/// Which member a sampled step uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EliteChoice {
+    /// A uniformly random elite (MBPO's per-sample choice).
+    Random,
+    /// This member index (not necessarily an elite).
+    Member(usize),
+}
+
+/// An ensemble of at most `E` members with at most `L` layers of width ≤ `W` (so also
+/// S + A ≤ W and 2·T ≤ W).
+#[derive(Clone, Debug)]
+pub struct Ensemble<'a, const L: usize, const W: usize, const E: usize> {
+    net: Network<'a, L, W>,
+    elites: heapless::Vec<u16, E>,
+    mean: [[f32; W]; E],
+    logvar: [[f32; W]; E],
+    eps: [f32; W],
+}
+
+impl<'a, const L: usize, const W: usize, const E: usize> Ensemble<'a, L, W, E> {
+    /// Parses a [`NetworkKind::Ensemble`] blob and checks it against the capacities.
+    pub fn from_blob(bytes: &'a [u8]) -> Result<Self, WeightError> {
+        const { assert!(E >= 1, "an ensemble has at least one member") };
+        let net = Network::<L, W>::from_blob(bytes, NetworkKind::Ensemble)?;
+        let h = *net.view.header();
+        if usize::from(h.members) > E {
+            return Err(WeightError::CapacityExceeded);
+        }
+        let mut elites = heapless::Vec::new();
+        for k in 0..usize::from(h.n_elites) {
+            let e = net.view.elite(k).ok_or(WeightError::InvalidElites)?;
+            elites.push(e).map_err(|_| WeightError::CapacityExceeded)?;
+        }
+        Ok(Self {
+            net,
+            elites,
+            mean: [[0.0; W]; E],
+            logvar: [[0.0; W]; E],
+            eps: [0.0; W],
+        })
+    }
+
+    /// S.
+    pub fn state_dim(&self) -> usize {
+        usize::from(self.net.view.header().state_dim)
+    }
+
+    /// A.
+    pub fn action_dim(&self) -> usize {
+        usize::from(self.net.view.header().action_dim)
+    }
+
+    /// T = S + 1 (the target `[Δs, r]`).
+    pub fn target_dim(&self) -> usize {
+        usize::from(self.net.view.header().target_dim)
+    }
+
+    /// E.
+    pub fn members(&self) -> usize {
+        usize::from(self.net.view.header().members)
+    }
+
+    /// The elite member indices.
+    pub fn elites(&self) -> &[u16] {
+        &self.elites
+    }
+
+    /// Forward or backward model.
+    pub fn direction(&self) -> Direction {
+        if self.net.view.header().direction == 1 {
+            Direction::Backward
+        } else {
+            Direction::Forward
+        }
+    }
+
+    /// Evaluates member `m` on the already loaded input into `self.mean[m]`, `self.logvar[m]`.
+    fn eval_member(&mut self, m: usize) {
+        let t = self.target_dim();
+        let bounds = self
+            .net
+            .member_f32_bytes(m, self.net.view.layout().bounds_in_member, 2 * t);
+        let head = self.net.run_member(m);
+        let (mean, raw) = head.split_at(t);
+        self.mean[m][..t].copy_from_slice(mean);
+        for (i, (o, &r)) in self.logvar[m][..t].iter_mut().zip(raw).enumerate() {
+            *o = soft_bound_logvar(r, f32_at(bounds, i), f32_at(bounds, t + i));
+        }
+    }
+
+    fn load(&mut self, state: &[f32], action: &[f32]) -> Result<(), InferenceError> {
+        if state.len() != self.state_dim() {
+            return Err(InferenceError::DimensionMismatch);
+        }
+        self.net.load_input(&[state, action])
+    }
+
+    /// Member `m`'s Gaussian (standardised target units): `mean`, `logvar` of length T.
+    pub fn member_gaussian_into(
+        &mut self,
+        m: usize,
+        state: &[f32],
+        action: &[f32],
+        mean: &mut [f32],
+        logvar: &mut [f32],
+    ) -> Result<(), InferenceError> {
+        let t = self.target_dim();
+        if m >= self.members() {
+            return Err(InferenceError::MemberOutOfRange);
+        }
+        if mean.len() != t || logvar.len() != t {
+            return Err(InferenceError::DimensionMismatch);
+        }
+        self.load(state, action)?;
+        self.eval_member(m);
+        mean.copy_from_slice(&self.mean[m][..t]);
+        logvar.copy_from_slice(&self.logvar[m][..t]);
+        Ok(())
+    }
+
+    /// All members' Gaussians (standardised units) as `E × T` row-major `means`, `logvars`.
+    pub fn all_members_into(
+        &mut self,
+        state: &[f32],
+        action: &[f32],
+        means: &mut [f32],
+        logvars: &mut [f32],
+    ) -> Result<(), InferenceError> {
+        let (t, e) = (self.target_dim(), self.members());
+        if means.len() != e * t || logvars.len() != e * t {
+            return Err(InferenceError::DimensionMismatch);
+        }
+        self.load(state, action)?;
+        for m in 0..e {
+            self.eval_member(m);
+            means[m * t..(m + 1) * t].copy_from_slice(&self.mean[m][..t]);
+            logvars[m * t..(m + 1) * t].copy_from_slice(&self.logvar[m][..t]);
+        }
+        Ok(())
+    }
+
+    /// Mean pairwise W2 between the elites' Gaussians at `(state, action)`, in standardised
+    /// target units — the one-step error of the adaptive-error rollout (DESIGN §1.5).
+    pub fn elite_disagreement(
+        &mut self,
+        state: &[f32],
+        action: &[f32],
+    ) -> Result<f32, InferenceError> {
+        self.load(state, action)?;
+        self.eval_elites();
+        Ok(self.disagreement_of_evaluated_elites())
+    }
+
+    fn eval_elites(&mut self) {
+        for k in 0..self.elites.len() {
+            let m = usize::from(self.elites[k]);
+            self.eval_member(m);
+        }
+    }
+
+    fn disagreement_of_evaluated_elites(&self) -> f32 {
+        let t = self.target_dim();
+        let n = self.elites.len();
+        if n < 2 {
+            return 0.0;
+        }
+        let mut sum = 0.0f32;
+        let mut sd_i = [0.0f32; W];
+        let mut sd_j = [0.0f32; W];
+        for a in 0..n {
+            let i = usize::from(self.elites[a]);
+            for (s, &lv) in sd_i[..t].iter_mut().zip(&self.logvar[i][..t]) {
+                *s = std_from_logvar(lv);
+            }
+            for b in a + 1..n {
+                let j = usize::from(self.elites[b]);
+                for (s, &lv) in sd_j[..t].iter_mut().zip(&self.logvar[j][..t]) {
+                    *s = std_from_logvar(lv);
+                }
+                // Lengths are equal and stds ≥ 0 by construction; NaN only from NaN inputs.
+                sum += w2_diag(
+                    &self.mean[i][..t],
+                    &sd_i[..t],
+                    &self.mean[j][..t],
+                    &sd_j[..t],
+                )
+                .unwrap_or(f32::NAN);
+            }
+        }
+        sum / (n * (n - 1) / 2) as f32
+    }
+
+    /// Target de-standardisation: `mean = mean_T + std_T·mean_std`,
+    /// `logvar = logvar_std + 2 ln std_T` (all length T).
+    pub fn destandardise_into(
+        &self,
+        mean_std: &[f32],
+        logvar_std: &[f32],
+        mean: &mut [f32],
+        logvar: &mut [f32],
+    ) -> Result<(), InferenceError> {
+        let t = self.target_dim();
+        if [mean_std.len(), logvar_std.len(), mean.len(), logvar.len()] != [t; 4] {
+            return Err(InferenceError::DimensionMismatch);
+        }
+        let norm = self
+            .net
+            .view
+            .f32_bytes(self.net.view.layout().extra_off, 2 * t);
+        for i in 0..t {
+            let sd = f32_at(norm, t + i);
+            mean[i] = f32_at(norm, i) + sd * mean_std[i];
+            logvar[i] = logvar_std[i] + 2.0 * libm::logf(sd);
+        }
+        Ok(())
+    }
+
+    fn choose<R: RngCore + ?Sized>(
+        &self,
+        choice: EliteChoice,
+        rng: &mut R,
+    ) -> Result<usize, InferenceError> {
+        match choice {
+            EliteChoice::Member(m) if m < self.members() => Ok(m),
+            EliteChoice::Member(_) => Err(InferenceError::MemberOutOfRange),
+            EliteChoice::Random => {
+                let k = uniform_index(rng, self.elites.len());
+                self.elites
+                    .get(k)
+                    .map(|&e| usize::from(e))
+                    .ok_or(InferenceError::MemberOutOfRange)
+            }
+        }
+    }
+
+    /// Samples member `m`'s (already evaluated) Gaussian and writes the de-standardised step.
+    fn sample_step<R: RngCore + ?Sized>(
+        &mut self,
+        m: usize,
+        state: &[f32],
+        rng: &mut R,
+        other_state: &mut [f32],
+        reward: &mut f32,
+    ) {
+        let (s, t) = (self.state_dim(), self.target_dim());
+        let norm = self
+            .net
+            .view
+            .f32_bytes(self.net.view.layout().extra_off, 2 * t);
+        fill_standard_normal(rng, &mut self.eps[..t]);
+        for i in 0..t {
+            let y_std = self.mean[m][i] + std_from_logvar(self.logvar[m][i]) * self.eps[i];
+            let y = f32_at(norm, i) + f32_at(norm, t + i) * y_std;
+            if i < s {
+                other_state[i] = state[i] + y;
+            } else {
+                *reward = y;
+            }
+        }
+    }
+
+    /// One sampled model step: evaluates the chosen member at `(state, action)`, samples its
+    /// Gaussian, de-standardises and writes `other_state = state + Δ` (successor for a forward
+    /// model, predecessor for a backward one) and `reward`. Returns the member used.
+    pub fn step_into<R: RngCore + ?Sized>(
+        &mut self,
+        state: &[f32],
+        action: &[f32],
+        choice: EliteChoice,
+        rng: &mut R,
+        other_state: &mut [f32],
+        reward: &mut f32,
+    ) -> Result<usize, InferenceError> {
+        if other_state.len() != self.state_dim() {
+            return Err(InferenceError::DimensionMismatch);
+        }
+        let m = self.choose(choice, rng)?;
+        self.load(state, action)?;
+        self.eval_member(m);
+        self.sample_step(m, state, rng, other_state, reward);
+        Ok(m)
+    }
+
+    /// As [`Ensemble::step_into`] with a random elite, also returning the elites' mean pairwise
+    /// W2 at `(state, action)` (evaluates every elite once). Returns `(member, disagreement)`.
+    pub fn step_with_disagreement_into<R: RngCore + ?Sized>(
+        &mut self,
+        state: &[f32],
+        action: &[f32],
+        rng: &mut R,
+        other_state: &mut [f32],
+        reward: &mut f32,
+    ) -> Result<(usize, f32), InferenceError> {
+        if other_state.len() != self.state_dim() {
+            return Err(InferenceError::DimensionMismatch);
+        }
+        self.load(state, action)?;
+        self.eval_elites();
+        let err = self.disagreement_of_evaluated_elites();
+        let m = self.choose(EliteChoice::Random, rng)?;
+        self.sample_step(m, state, rng, other_state, reward);
+        Ok((m, err))
+    }
+}
