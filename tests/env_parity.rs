@@ -22,7 +22,12 @@ fn fixtures() -> PathBuf {
 /// Column index by header name.
 fn header(path: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(path).unwrap();
-    text.lines().next().unwrap().split(',').map(str::to_string).collect()
+    text.lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect()
 }
 
 fn component(c: &RewardComponents, key: &str) -> Option<f64> {
@@ -41,7 +46,12 @@ fn check_trajectory(env_id: &str, dir: &Path) -> usize {
     let actions = read_numeric_csv(&dir.join("actions.csv")).unwrap();
     let expected = read_numeric_csv(&dir.join("expected.csv")).unwrap();
     let rows = replay(env_id, &init, &actions).unwrap();
-    assert_eq!(rows.len(), expected.len(), "{}: number of steps", dir.display());
+    assert_eq!(
+        rows.len(),
+        expected.len(),
+        "{}: number of steps",
+        dir.display()
+    );
     let info_path = dir.join("info.csv");
     let info_cols = header(&info_path);
     let info = read_numeric_csv(&info_path).unwrap();
@@ -54,7 +64,12 @@ fn check_trajectory(env_id: &str, dir: &Path) -> usize {
     for (i, (got, want)) in rows.iter().zip(&expected).enumerate() {
         let ctx = format!("{} step {i}", dir.display());
         assert_eq!(got.step as f64, want[0], "{ctx}: step index");
-        assert!(close(got.reward, want[1]), "{ctx}: reward {} vs Gymnasium {}", got.reward, want[1]);
+        assert!(
+            close(got.reward, want[1]),
+            "{ctx}: reward {} vs Gymnasium {}",
+            got.reward,
+            want[1]
+        );
         assert_eq!(got.terminated, want[2] != 0.0, "{ctx}: terminated");
         assert_eq!(got.truncated, want[3] != 0.0, "{ctx}: truncated");
         assert_eq!(got.obs.len(), want.len() - 4, "{ctx}: observation size");
@@ -63,7 +78,11 @@ fn check_trajectory(env_id: &str, dir: &Path) -> usize {
         }
         for (k, name) in info_cols.iter().enumerate().skip(1) {
             if let Some(v) = component(&got.components, name) {
-                assert!(close(v, info[i][k]), "{ctx}: {name} = {v} vs Gymnasium {}", info[i][k]);
+                assert!(
+                    close(v, info[i][k]),
+                    "{ctx}: {name} = {v} vs Gymnasium {}",
+                    info[i][k]
+                );
                 checked += 1;
             }
         }
@@ -90,11 +109,18 @@ fn every_environment_matches_gymnasium() {
         for dir in &trajs {
             check_trajectory(id, dir);
             let expected = read_numeric_csv(&dir.join("expected.csv")).unwrap();
-            assert!(expected.len() >= 300, "{}: at least 300 steps", dir.display());
+            assert!(
+                expected.len() >= 300,
+                "{}: at least 300 steps",
+                dir.display()
+            );
             terminated_somewhere |= expected.iter().any(|r| r[2] != 0.0);
         }
         if id != "HalfCheetah-v5" {
-            assert!(terminated_somewhere, "{id}: the fixtures include a terminating episode");
+            assert!(
+                terminated_somewhere,
+                "{id}: the fixtures include a terminating episode"
+            );
         }
     }
 }

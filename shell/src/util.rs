@@ -20,7 +20,10 @@ pub fn edit_distance(a: &str, b: &str) -> usize {
 /// The candidate closest to `input`, when it is close enough to be a plausible typo
 /// (distance at most a third of the candidate's length, at least 2).
 pub fn suggest<'a>(input: &str, candidates: &[&'a str]) -> Option<&'a str> {
-    let (best, dist) = candidates.iter().map(|c| (*c, edit_distance(input, c))).min_by_key(|(_, d)| *d)?;
+    let (best, dist) = candidates
+        .iter()
+        .map(|c| (*c, edit_distance(input, c)))
+        .min_by_key(|(_, d)| *d)?;
     (dist <= (best.len() / 3).max(2)).then_some(best)
 }
 

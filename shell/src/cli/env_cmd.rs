@@ -62,7 +62,12 @@ pub fn run(cmd: EnvCommand) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        EnvCommand::Replay { env, init, actions, out } => {
+        EnvCommand::Replay {
+            env,
+            init,
+            actions,
+            out,
+        } => {
             let init_rows = read_numeric_csv(&init)?;
             if init_rows.len() != 1 {
                 return Err(bad_input(format!(
@@ -75,12 +80,18 @@ pub fn run(cmd: EnvCommand) -> anyhow::Result<()> {
             let rows = replay(&env, &init_rows[0], &actions)?;
             let csv = format_replay_csv(&rows);
             match out {
-                Some(path) => std::fs::write(&path, csv).with_context(|| format!("cannot write {}", path.display()))?,
+                Some(path) => std::fs::write(&path, csv)
+                    .with_context(|| format!("cannot write {}", path.display()))?,
                 None => print!("{csv}"),
             }
             Ok(())
         }
-        EnvCommand::Bench { env, steps, repeats, seed } => {
+        EnvCommand::Bench {
+            env,
+            steps,
+            repeats,
+            seed,
+        } => {
             if steps == 0 || repeats == 0 {
                 return Err(bad_input("--steps and --repeats must be at least 1"));
             }
@@ -94,7 +105,10 @@ pub fn run(cmd: EnvCommand) -> anyhow::Result<()> {
             for _ in 0..repeats {
                 let start = Instant::now();
                 for _ in 0..steps {
-                    for (a, (lo, hi)) in action.iter_mut().zip(spec.action_low.iter().zip(&spec.action_high)) {
+                    for (a, (lo, hi)) in action
+                        .iter_mut()
+                        .zip(spec.action_low.iter().zip(&spec.action_high))
+                    {
                         *a = rng.random_range(*lo..=*hi);
                     }
                     let info = env.step_into(&action, &mut obs)?;

@@ -6,7 +6,11 @@ mod train;
 use clap::{Parser, Subcommand};
 
 #[derive(Debug, Parser)]
-#[command(name = "dembpo", version, about = "DEMBPO model-based RL on MuJoCo: train, evaluate, export")]
+#[command(
+    name = "dembpo",
+    version,
+    about = "DEMBPO model-based RL on MuJoCo: train, evaluate, export"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -40,27 +44,30 @@ pub fn bad_input(msg: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(BadInput(msg.into()))
 }
 
+fn env_input_error(e: &dembpo::env::EnvError) -> bool {
+    use dembpo::env::EnvError;
+    matches!(
+        e,
+        EnvError::UnknownId { .. }
+            | EnvError::ActionLength { .. }
+            | EnvError::ActionNotFinite { .. }
+            | EnvError::StateLength { .. }
+            | EnvError::StateNotFinite { .. }
+            | EnvError::UnsupportedOption { .. }
+    )
+}
+
 /// Library errors that mean the input was wrong.
 fn is_bad_input(err: &anyhow::Error) -> bool {
-    use dembpo::env::EnvError;
     use dembpo::env::replay::ReplayError;
     err.chain().any(|e| {
         e.is::<BadInput>()
-            || matches!(
-                e.downcast_ref::<EnvError>(),
-                Some(
-                    EnvError::UnknownId { .. }
-                        | EnvError::ActionLength { .. }
-                        | EnvError::ActionNotFinite { .. }
-                        | EnvError::StateLength { .. }
-                        | EnvError::StateNotFinite { .. }
-                        | EnvError::UnsupportedOption { .. }
-                )
-            )
-            || matches!(
-                e.downcast_ref::<ReplayError>(),
-                Some(ReplayError::Parse { .. } | ReplayError::Empty { .. } | ReplayError::Shape { .. } | ReplayError::Read { .. })
-            )
+            || e.downcast_ref().is_some_and(env_input_error)
+            || match e.downcast_ref::<ReplayError>() {
+                Some(ReplayError::Env(inner)) => env_input_error(inner),
+                Some(_) => true, // unreadable, unparsable or misshapen CSV
+                None => false,
+            }
     })
 }
 

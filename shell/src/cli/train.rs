@@ -57,7 +57,10 @@ struct RunConfig<'a> {
 
 fn prepare_run_dir(dir: &Path) -> anyhow::Result<()> {
     if dir.exists() {
-        let non_empty = fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))?.next().is_some();
+        let non_empty = fs::read_dir(dir)
+            .with_context(|| format!("cannot read {}", dir.display()))?
+            .next()
+            .is_some();
         if non_empty {
             return Err(bad_input(format!(
                 "run folder {} already exists and is not empty; choose another --out or remove it",
@@ -85,13 +88,21 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         seed: args.seed,
         dembpo_version: env!("CARGO_PKG_VERSION"),
     };
-    fs::write(out.join("config.toml"), toml::to_string(&config)?).context("cannot write config.toml")?;
+    fs::write(out.join("config.toml"), toml::to_string(&config)?)
+        .context("cannot write config.toml")?;
     let mut progress = std::io::BufWriter::new(
         fs::File::create(out.join("progress.csv")).context("cannot create progress.csv")?,
     );
-    writeln!(progress, "step,episode,episode/return,episode/length,episode/terminated")?;
+    writeln!(
+        progress,
+        "step,episode,episode/return,episode/length,episode/terminated"
+    )?;
 
-    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(args.steps) };
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(args.steps)
+    };
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {per_sec}  eta {eta}  {msg}")
             .expect("static template"),
@@ -104,14 +115,21 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let mut returns = Vec::new();
     let start = Instant::now();
     for step in 1..=args.steps {
-        for (a, (lo, hi)) in action.iter_mut().zip(spec.action_low.iter().zip(&spec.action_high)) {
+        for (a, (lo, hi)) in action
+            .iter_mut()
+            .zip(spec.action_low.iter().zip(&spec.action_high))
+        {
             *a = rng.random_range(*lo..=*hi);
         }
         let info = env.step_into(&action, &mut obs)?;
         ep_return += info.reward;
         ep_len += 1;
         if info.terminated || info.truncated {
-            writeln!(progress, "{step},{episode},{ep_return},{ep_len},{}", u8::from(info.terminated))?;
+            writeln!(
+                progress,
+                "{step},{episode},{ep_return},{ep_len},{}",
+                u8::from(info.terminated)
+            )?;
             returns.push(ep_return);
             bar.set_message(format!("episode {episode} return {ep_return:.1}"));
             episode += 1;
@@ -125,7 +143,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     }
     bar.finish_and_clear();
     progress.flush()?;
-    let mean = if returns.is_empty() { f64::NAN } else { returns.iter().sum::<f64>() / returns.len() as f64 };
+    let mean = if returns.is_empty() {
+        f64::NAN
+    } else {
+        returns.iter().sum::<f64>() / returns.len() as f64
+    };
     println!(
         "{} on {}: {} steps, {} episodes, mean episode return {:.2}, {:.0} steps/s; run folder {}",
         "random",

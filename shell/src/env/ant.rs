@@ -49,7 +49,11 @@ impl Task for Ant {
 
     fn obs_dim(&self, sim: &Sim) -> usize {
         let base = sim.nq - 2 + sim.nv;
-        if self.include_cfrc_ext { base + (sim.nbody - 1) * 6 } else { base }
+        if self.include_cfrc_ext {
+            base + (sim.nbody - 1) * 6
+        } else {
+            base
+        }
     }
 
     fn observe(&self, sim: &Sim, obs: &mut [f64]) {
@@ -78,12 +82,19 @@ impl Task for Ant {
         let x_velocity = (after[0] - before[0]) / sim.dt();
         let (qpos, qvel) = (sim.data.qpos(), sim.data.qvel());
         let z = qpos[2];
-        let healthy = qpos.iter().chain(qvel).all(|v| v.is_finite()) && HEALTHY_Z.0 <= z && z <= HEALTHY_Z.1;
+        let healthy =
+            qpos.iter().chain(qvel).all(|v| v.is_finite()) && HEALTHY_Z.0 <= z && z <= HEALTHY_Z.1;
         let forward = FORWARD_REWARD_WEIGHT * x_velocity;
         let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
         let ctrl_cost = CTRL_COST_WEIGHT * action.iter().map(|a| a * a).sum::<f64>();
-        let contact_cost =
-            CONTACT_COST_WEIGHT * sim.data.cfrc_ext().iter().flatten().map(|&f| clip_force(f).powi(2)).sum::<f64>();
+        let contact_cost = CONTACT_COST_WEIGHT
+            * sim
+                .data
+                .cfrc_ext()
+                .iter()
+                .flatten()
+                .map(|&f| clip_force(f).powi(2))
+                .sum::<f64>();
         Outcome {
             reward: forward + healthy_reward - ctrl_cost - contact_cost,
             terminated: !healthy,
@@ -110,7 +121,13 @@ mod tests {
     #[test]
     fn healthy_obs_boundaries() {
         let mut obs = [0.0f64; 27];
-        for (z, ok) in [(0.2, true), (1.0, true), (0.2 - 1e-12, false), (1.0 + 1e-12, false), (0.55, true)] {
+        for (z, ok) in [
+            (0.2, true),
+            (1.0, true),
+            (0.2 - 1e-12, false),
+            (1.0 + 1e-12, false),
+            (0.55, true),
+        ] {
             obs[0] = z;
             assert_eq!(healthy_obs(&obs), ok, "z = {z}");
         }

@@ -44,7 +44,12 @@ impl Task for HalfCheetah {
         Outcome {
             reward: forward - ctrl_cost,
             terminated: false,
-            components: RewardComponents { forward, ctrl: -ctrl_cost, x_velocity, ..Default::default() },
+            components: RewardComponents {
+                forward,
+                ctrl: -ctrl_cost,
+                x_velocity,
+                ..Default::default()
+            },
         }
     }
 

@@ -31,7 +31,10 @@ fn inside(v: f64, (lo, hi): (f64, f64)) -> bool {
 fn healthy_state(qpos: &[f64], qvel: &[f64]) -> bool {
     inside(qpos[1], HEALTHY_Z)
         && inside(qpos[2], HEALTHY_ANGLE)
-        && qpos[2..].iter().chain(qvel).all(|&v| inside(v, HEALTHY_STATE))
+        && qpos[2..]
+            .iter()
+            .chain(qvel)
+            .all(|&v| inside(v, HEALTHY_STATE))
 }
 
 /// The same rule from an observation: obs[0] = z, obs[1] = angle, obs[1..] = (qpos[2..], clipped

@@ -60,7 +60,11 @@ impl Task for Humanoid {
             + sim.nv
             + if self.include_cinert { bodies * 10 } else { 0 }
             + if self.include_cvel { bodies * 6 } else { 0 }
-            + if self.include_qfrc_actuator { sim.nv - 6 } else { 0 }
+            + if self.include_qfrc_actuator {
+                sim.nv - 6
+            } else {
+                0
+            }
             + if self.include_cfrc_ext { bodies * 6 } else { 0 }
     }
 
@@ -69,10 +73,32 @@ impl Task for Humanoid {
         let parts = d.qpos()[2..]
             .iter()
             .chain(d.qvel())
-            .chain(d.cinert()[1..].iter().flatten().take(if self.include_cinert { usize::MAX } else { 0 }))
-            .chain(d.cvel()[1..].iter().flatten().take(if self.include_cvel { usize::MAX } else { 0 }))
-            .chain(d.qfrc_actuator()[6..].iter().take(if self.include_qfrc_actuator { usize::MAX } else { 0 }))
-            .chain(d.cfrc_ext()[1..].iter().flatten().take(if self.include_cfrc_ext { usize::MAX } else { 0 }));
+            .chain(
+                d.cinert()[1..]
+                    .iter()
+                    .flatten()
+                    .take(if self.include_cinert { usize::MAX } else { 0 }),
+            )
+            .chain(d.cvel()[1..].iter().flatten().take(if self.include_cvel {
+                usize::MAX
+            } else {
+                0
+            }))
+            .chain(
+                d.qfrc_actuator()[6..]
+                    .iter()
+                    .take(if self.include_qfrc_actuator {
+                        usize::MAX
+                    } else {
+                        0
+                    }),
+            )
+            .chain(
+                d.cfrc_ext()[1..]
+                    .iter()
+                    .flatten()
+                    .take(if self.include_cfrc_ext { usize::MAX } else { 0 }),
+            );
         for (o, v) in obs.iter_mut().zip(parts) {
             *o = *v;
         }
@@ -94,8 +120,15 @@ impl Task for Humanoid {
         let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
         // Gymnasium charges the control cost on data.ctrl, which holds the action as given.
         let ctrl_cost = CTRL_COST_WEIGHT * sim.data.ctrl().iter().map(|a| a * a).sum::<f64>();
-        let contact_cost =
-            (CONTACT_COST_WEIGHT * sim.data.cfrc_ext().iter().flatten().map(|f| f * f).sum::<f64>()).min(CONTACT_COST_MAX);
+        let contact_cost = (CONTACT_COST_WEIGHT
+            * sim
+                .data
+                .cfrc_ext()
+                .iter()
+                .flatten()
+                .map(|f| f * f)
+                .sum::<f64>())
+        .min(CONTACT_COST_MAX);
         Outcome {
             reward: forward + healthy_reward - ctrl_cost - contact_cost,
             terminated: !healthy,
@@ -122,7 +155,14 @@ mod tests {
     #[test]
     fn healthy_obs_boundaries() {
         let mut obs = [0.0f64; 45];
-        for (z, ok) in [(1.0, false), (2.0, false), (1.0 + 1e-12, true), (2.0 - 1e-12, true), (1.4, true), (f64::NAN, false)] {
+        for (z, ok) in [
+            (1.0, false),
+            (2.0, false),
+            (1.0 + 1e-12, true),
+            (2.0 - 1e-12, true),
+            (1.4, true),
+            (f64::NAN, false),
+        ] {
             obs[0] = z;
             assert_eq!(healthy_obs(&obs), ok, "z = {z}");
         }

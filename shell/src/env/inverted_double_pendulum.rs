@@ -92,7 +92,17 @@ mod tests {
     use super::*;
 
     fn obs_at(t1: f64, t2: f64) -> [f64; 9] {
-        [0.0, t1.sin(), t2.sin(), t1.cos(), t2.cos(), 0.0, 0.0, 0.0, 0.0]
+        [
+            0.0,
+            t1.sin(),
+            t2.sin(),
+            t1.cos(),
+            t2.cos(),
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ]
     }
 
     #[test]

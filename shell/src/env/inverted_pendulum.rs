@@ -46,7 +46,14 @@ impl Task for InvertedPendulum {
         self.observe(sim, &mut obs);
         let terminated = !healthy_obs(&obs);
         let reward = if terminated { 0.0 } else { 1.0 };
-        Outcome { reward, terminated, components: RewardComponents { healthy: reward, ..Default::default() } }
+        Outcome {
+            reward,
+            terminated,
+            components: RewardComponents {
+                healthy: reward,
+                ..Default::default()
+            },
+        }
     }
 
     fn termination(&self) -> Termination {
@@ -60,7 +67,13 @@ mod tests {
 
     #[test]
     fn healthy_obs_boundaries() {
-        for (a, ok) in [(0.2, true), (-0.2, true), (0.2 + 1e-12, false), (-0.2 - 1e-12, false), (f64::NAN, false)] {
+        for (a, ok) in [
+            (0.2, true),
+            (-0.2, true),
+            (0.2 + 1e-12, false),
+            (-0.2 - 1e-12, false),
+            (f64::NAN, false),
+        ] {
             assert_eq!(healthy_obs(&[0.0, a, 0.0, 0.0]), ok, "angle = {a}");
         }
         assert!(!healthy_obs(&[0.0, 0.0, f64::INFINITY, 0.0]));

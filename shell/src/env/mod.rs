@@ -19,7 +19,7 @@ pub mod sim;
 pub mod termination;
 mod walker2d;
 
-pub use registry::{EnvInfo, ENV_IDS, env_info, list_envs, make_env, make_env_with};
+pub use registry::{ENV_IDS, EnvInfo, env_info, list_envs, make_env, make_env_with};
 pub use termination::Termination;
 
 use thiserror::Error;
@@ -29,19 +29,43 @@ use thiserror::Error;
 #[non_exhaustive]
 pub enum EnvError {
     #[error("unknown environment '{id}'{suggestion}; valid ids: {valid}")]
-    UnknownId { id: String, suggestion: String, valid: String },
+    UnknownId {
+        id: String,
+        suggestion: String,
+        valid: String,
+    },
     #[error("action has {got} values, {env} expects {expected}")]
-    ActionLength { env: &'static str, expected: usize, got: usize },
+    ActionLength {
+        env: &'static str,
+        expected: usize,
+        got: usize,
+    },
     #[error("action value {index} is {value}; actions must be finite (no NaN or infinity)")]
     ActionNotFinite { index: usize, value: f64 },
     #[error("set_state: {what} has {got} values, {env} expects {expected}")]
-    StateLength { env: &'static str, what: &'static str, expected: usize, got: usize },
+    StateLength {
+        env: &'static str,
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
     #[error("set_state: {what}[{index}] is {value}; state values must be finite")]
-    StateNotFinite { what: &'static str, index: usize, value: f64 },
+    StateNotFinite {
+        what: &'static str,
+        index: usize,
+        value: f64,
+    },
     #[error("observation buffer has {got} values, {env} produces {expected}")]
-    ObsLength { env: &'static str, expected: usize, got: usize },
+    ObsLength {
+        env: &'static str,
+        expected: usize,
+        got: usize,
+    },
     #[error("option {option} is not supported by {env}")]
-    UnsupportedOption { env: &'static str, option: &'static str },
+    UnsupportedOption {
+        env: &'static str,
+        option: &'static str,
+    },
     #[error(transparent)]
     Sim(#[from] sim::SimError),
 }
@@ -170,14 +194,21 @@ impl Default for EnvOptions {
 }
 
 impl EnvOptions {
-    /// The observations MBPO trained on: Ant without contact forces (27 dims), Humanoid with only
-    /// qpos and qvel (45 dims).
-    pub fn mbpo_truncated() -> Self {
-        Self {
-            include_cfrc_ext_in_observation: false,
-            include_cinert_in_observation: false,
-            include_cvel_in_observation: false,
-            include_qfrc_actuator_in_observation: false,
+    /// The observations MBPO trained on for `id`: Ant without contact forces (27 dims), Humanoid
+    /// with only qpos and qvel (45 dims); every other environment keeps its defaults.
+    pub fn mbpo_truncated(id: &str) -> Self {
+        match id {
+            "Ant-v5" => Self {
+                include_cfrc_ext_in_observation: false,
+                ..Self::default()
+            },
+            "Humanoid-v5" => Self {
+                include_cfrc_ext_in_observation: false,
+                include_cinert_in_observation: false,
+                include_cvel_in_observation: false,
+                include_qfrc_actuator_in_observation: false,
+            },
+            _ => Self::default(),
         }
     }
 }

@@ -112,7 +112,11 @@ impl<T: Task> MujocoEnv<T> {
 
     fn check_obs(&self, obs: &[f64]) -> Result<(), EnvError> {
         if obs.len() != self.spec.obs_dim {
-            return Err(EnvError::ObsLength { env: T::ID, expected: self.spec.obs_dim, got: obs.len() });
+            return Err(EnvError::ObsLength {
+                env: T::ID,
+                expected: self.spec.obs_dim,
+                got: obs.len(),
+            });
         }
         Ok(())
     }
@@ -120,7 +124,11 @@ impl<T: Task> MujocoEnv<T> {
 
 fn check_finite(what: &'static str, values: &[f64]) -> Result<(), EnvError> {
     match values.iter().position(|v| !v.is_finite()) {
-        Some(index) => Err(EnvError::StateNotFinite { what, index, value: values[index] }),
+        Some(index) => Err(EnvError::StateNotFinite {
+            what,
+            index,
+            value: values[index],
+        }),
         None => Ok(()),
     }
 }
@@ -136,7 +144,12 @@ impl<T: Task> Env for MujocoEnv<T> {
             self.noise = Noise::new(seed);
         }
         self.sim.reset_data();
-        self.task.reset_state(&self.sim, &mut self.noise, &mut self.scratch_qpos, &mut self.scratch_qvel);
+        self.task.reset_state(
+            &self.sim,
+            &mut self.noise,
+            &mut self.scratch_qpos,
+            &mut self.scratch_qvel,
+        );
         self.sim.set_state(&self.scratch_qpos, &self.scratch_qvel);
         self.elapsed = 0;
         self.task.observe(&self.sim, obs);
@@ -146,10 +159,17 @@ impl<T: Task> Env for MujocoEnv<T> {
     fn step_into(&mut self, action: &[f64], obs: &mut [f64]) -> Result<StepInfo, EnvError> {
         // Validate everything before MuJoCo sees anything, so an error leaves the state untouched.
         if action.len() != self.spec.act_dim {
-            return Err(EnvError::ActionLength { env: T::ID, expected: self.spec.act_dim, got: action.len() });
+            return Err(EnvError::ActionLength {
+                env: T::ID,
+                expected: self.spec.act_dim,
+                got: action.len(),
+            });
         }
         if let Some(index) = action.iter().position(|a| !a.is_finite()) {
-            return Err(EnvError::ActionNotFinite { index, value: action[index] });
+            return Err(EnvError::ActionNotFinite {
+                index,
+                value: action[index],
+            });
         }
         self.check_obs(obs)?;
         let out = self.task.step(&mut self.sim, action);
@@ -157,15 +177,30 @@ impl<T: Task> Env for MujocoEnv<T> {
         self.elapsed += 1;
         // TimeLimit: truncated once the step count reaches the limit, whether or not terminated.
         let truncated = self.time_limit.is_some_and(|limit| self.elapsed >= limit);
-        Ok(StepInfo { reward: out.reward, terminated: out.terminated, truncated, components: out.components })
+        Ok(StepInfo {
+            reward: out.reward,
+            terminated: out.terminated,
+            truncated,
+            components: out.components,
+        })
     }
 
     fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), EnvError> {
         if qpos.len() != self.spec.nq {
-            return Err(EnvError::StateLength { env: T::ID, what: "qpos", expected: self.spec.nq, got: qpos.len() });
+            return Err(EnvError::StateLength {
+                env: T::ID,
+                what: "qpos",
+                expected: self.spec.nq,
+                got: qpos.len(),
+            });
         }
         if qvel.len() != self.spec.nv {
-            return Err(EnvError::StateLength { env: T::ID, what: "qvel", expected: self.spec.nv, got: qvel.len() });
+            return Err(EnvError::StateLength {
+                env: T::ID,
+                what: "qvel",
+                expected: self.spec.nv,
+                got: qvel.len(),
+            });
         }
         check_finite("qpos", qpos)?;
         check_finite("qvel", qvel)?;
@@ -185,5 +220,156 @@ impl<T: Task> Env for MujocoEnv<T> {
 
     fn termination(&self) -> Termination {
         self.task.termination()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::env::{Env, EnvError, make_env};
+
+    fn state(env: &dyn Env) -> Vec<f64> {
+        let mut obs = vec![0.0; env.spec().obs_dim];
+        env.observe_into(&mut obs).unwrap();
+        obs
+    }
+
+    #[test]
+    fn bad_actions_are_errors_and_change_nothing() {
+        let mut env = make_env("Hopper-v5").unwrap();
+        env.reset(Some(3)).unwrap();
+        env.step(&[0.1, -0.2, 0.3]).unwrap();
+        let before = state(env.as_ref());
+        let err = env.step(&[0.0, 0.0]).unwrap_err();
+        assert!(matches!(
+            err,
+            EnvError::ActionLength {
+                expected: 3,
+                got: 2,
+                ..
+            }
+        ));
+        assert_eq!(err.to_string(), "action has 2 values, Hopper-v5 expects 3");
+        let err = env.step(&[0.0, f64::NAN, 0.0]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "action value 1 is NaN; actions must be finite (no NaN or infinity)"
+        );
+        let err = env.step(&[f64::INFINITY, 0.0, 0.0]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "action value 0 is inf; actions must be finite (no NaN or infinity)"
+        );
+        let err = env.step(&[0.0, 0.0, f64::NEG_INFINITY]).unwrap_err();
+        assert!(matches!(err, EnvError::ActionNotFinite { index: 2, .. }));
+        assert_eq!(
+            state(env.as_ref()),
+            before,
+            "a rejected action must not move the simulation"
+        );
+        // The next valid step continues from the same state as if nothing happened.
+        let mut twin = make_env("Hopper-v5").unwrap();
+        twin.reset(Some(3)).unwrap();
+        twin.step(&[0.1, -0.2, 0.3]).unwrap();
+        assert_eq!(env.step(&[0.5; 3]).unwrap(), twin.step(&[0.5; 3]).unwrap());
+    }
+
+    #[test]
+    fn bad_states_are_errors() {
+        let mut env = make_env("Walker2d-v5").unwrap();
+        let err = env.set_state(&[0.0; 8], &[0.0; 9]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "set_state: qpos has 8 values, Walker2d-v5 expects 9"
+        );
+        let err = env.set_state(&[0.0; 9], &[0.0; 10]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "set_state: qvel has 10 values, Walker2d-v5 expects 9"
+        );
+        let mut qpos = [0.0; 9];
+        qpos[4] = f64::NAN;
+        let err = env.set_state(&qpos, &[0.0; 9]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "set_state: qpos[4] is NaN; state values must be finite"
+        );
+        let err = env.observe_into(&mut [0.0; 3]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "observation buffer has 3 values, Walker2d-v5 produces 17"
+        );
+    }
+
+    #[test]
+    fn out_of_bounds_actions_are_accepted_as_gymnasium_does() {
+        // MuJoCo clamps ctrl to ctrlrange; the control cost still sees the action as given.
+        let mut a = make_env("Hopper-v5").unwrap();
+        let mut b = make_env("Hopper-v5").unwrap();
+        a.reset(Some(1)).unwrap();
+        b.reset(Some(1)).unwrap();
+        let sa = a.step(&[3.0, -3.0, 3.0]).unwrap();
+        let sb = b.step(&[1.0, -1.0, 1.0]).unwrap();
+        assert_eq!(sa.obs, sb.obs);
+        assert!((sa.info.components.ctrl - (-1e-3 * 27.0)).abs() < 1e-15);
+        assert!((sb.info.components.ctrl - (-1e-3 * 3.0)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn seeded_resets_repeat_and_noise_has_the_right_scale() {
+        let mut env = make_env("Hopper-v5").unwrap();
+        let a = env.reset(Some(7)).unwrap();
+        let b = env.reset(None).unwrap();
+        let c = env.reset(Some(7)).unwrap();
+        assert_eq!(a, c);
+        assert_ne!(a, b);
+        // Hopper's init z is 1.25 and the noise is U(−0.005, 0.005).
+        for seed in 0..50 {
+            let obs = env.reset(Some(seed)).unwrap();
+            assert!((obs[0] - 1.25).abs() <= 5e-3, "z = {}", obs[0]);
+            assert!(obs[5..].iter().all(|v| v.abs() <= 5e-3));
+        }
+    }
+
+    #[test]
+    fn time_limit_truncates_without_terminating() {
+        let mut env = make_env("HalfCheetah-v5").unwrap();
+        env.reset(Some(0)).unwrap();
+        for i in 1..=1000 {
+            let s = env.step(&[0.0; 6]).unwrap();
+            assert!(!s.info.terminated);
+            assert_eq!(s.info.truncated, i == 1000, "step {i}");
+        }
+        env.reset(None).unwrap();
+        assert!(
+            !env.step(&[0.0; 6]).unwrap().info.truncated,
+            "reset restarts the count"
+        );
+        env.set_time_limit(None);
+        for _ in 0..1500 {
+            assert!(!env.step(&[0.0; 6]).unwrap().info.truncated);
+        }
+    }
+
+    #[test]
+    fn termination_and_truncation_are_separate() {
+        // Full-power constant action topples the hopper within a few dozen steps.
+        let mut env = make_env("Hopper-v5").unwrap();
+        env.reset(Some(0)).unwrap();
+        let mut terminated_at = None;
+        for i in 0..200 {
+            let s = env.step(&[1.0, 1.0, -1.0]).unwrap();
+            assert!(!s.info.truncated);
+            if s.info.terminated {
+                terminated_at = Some(i);
+                assert_eq!(s.info.components.healthy, 0.0);
+                // The observation-only rule agrees with the environment on this state.
+                assert!(
+                    env.termination()
+                        .is_terminal(&s.obs, &[1.0, 1.0, -1.0], &s.obs)
+                );
+                break;
+            }
+        }
+        assert!(terminated_at.is_some());
     }
 }

@@ -13,9 +13,16 @@ use super::{EnvError, make_env};
 #[non_exhaustive]
 pub enum ReplayError {
     #[error("cannot read {path}: {source}")]
-    Read { path: String, source: std::io::Error },
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}, line {line}: '{field}' is not a number")]
-    Parse { path: String, line: usize, field: String },
+    Parse {
+        path: String,
+        line: usize,
+        field: String,
+    },
     #[error("{path} holds no data rows")]
     Empty { path: String },
     #[error("{path}: {what}")]
@@ -40,7 +47,10 @@ pub struct ReplayRow {
 /// fields are not all numbers, if it is the first), blank lines ignored.
 pub fn read_numeric_csv(path: &Path) -> Result<Vec<Vec<f64>>, ReplayError> {
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ReplayError::Read { path: name.clone(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| ReplayError::Read {
+        path: name.clone(),
+        source,
+    })?;
     parse_numeric_csv(&text, &name)
 }
 
@@ -52,23 +62,36 @@ pub fn parse_numeric_csv(text: &str, name: &str) -> Result<Vec<Vec<f64>>, Replay
             continue;
         }
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        let parsed: Result<Vec<f64>, &str> = fields.iter().map(|f| f.parse::<f64>().map_err(|_| *f)).collect();
+        let parsed: Result<Vec<f64>, &str> = fields
+            .iter()
+            .map(|f| f.parse::<f64>().map_err(|_| *f))
+            .collect();
         match parsed {
             Ok(values) => rows.push(values),
             Err(_) if rows.is_empty() && i == 0 => continue, // header
             Err(field) => {
-                return Err(ReplayError::Parse { path: name.to_string(), line: i + 1, field: field.to_string() });
+                return Err(ReplayError::Parse {
+                    path: name.to_string(),
+                    line: i + 1,
+                    field: field.to_string(),
+                });
             }
         }
     }
     if rows.is_empty() {
-        return Err(ReplayError::Empty { path: name.to_string() });
+        return Err(ReplayError::Empty {
+            path: name.to_string(),
+        });
     }
     Ok(rows)
 }
 
 /// Replays `actions` on `env_id` from the state `init` = qpos values then qvel values.
-pub fn replay(env_id: &str, init: &[f64], actions: &[Vec<f64>]) -> Result<Vec<ReplayRow>, ReplayError> {
+pub fn replay(
+    env_id: &str,
+    init: &[f64],
+    actions: &[Vec<f64>],
+) -> Result<Vec<ReplayRow>, ReplayError> {
     let mut env = make_env(env_id)?;
     let spec = env.spec().clone();
     if init.len() != spec.nq + spec.nv {
@@ -92,7 +115,10 @@ pub fn replay(env_id: &str, init: &[f64], actions: &[Vec<f64>]) -> Result<Vec<Re
     for (i, action) in actions.iter().enumerate() {
         let info = env.step_into(action, &mut obs).map_err(|e| match e {
             EnvError::ActionLength { .. } | EnvError::ActionNotFinite { .. } => {
-                ReplayError::Shape { path: "ACTIONS".into(), what: format!("row {}: {e}", i + 1) }
+                ReplayError::Shape {
+                    path: "ACTIONS".into(),
+                    what: format!("row {}: {e}", i + 1),
+                }
             }
             other => ReplayError::Env(other),
         })?;
@@ -118,7 +144,14 @@ pub fn format_replay_csv(rows: &[ReplayRow]) -> String {
     }
     s.push('\n');
     for r in rows {
-        let _ = write!(s, "{},{:.16e},{},{}", r.step, r.reward, u8::from(r.terminated), u8::from(r.truncated));
+        let _ = write!(
+            s,
+            "{},{:.16e},{},{}",
+            r.step,
+            r.reward,
+            u8::from(r.terminated),
+            u8::from(r.truncated)
+        );
         for v in &r.obs {
             let _ = write!(s, ",{v:.16e}");
         }

@@ -36,7 +36,10 @@ pub fn check_mujoco_version() -> Result<(), SimError> {
     // SAFETY: mj_version takes no arguments and only returns a constant of the loaded library.
     let found = unsafe { mj_version() };
     if found as u32 != mjVERSION_HEADER {
-        return Err(SimError::Version { found, expected: mjVERSION_HEADER });
+        return Err(SimError::Version {
+            found,
+            expected: mjVERSION_HEADER,
+        });
     }
     Ok(())
 }
@@ -83,23 +86,44 @@ pub struct Sim {
 impl Sim {
     /// Loads `xml` (a file name inside [`assets_dir`], or a path) with the given frame skip.
     pub fn load(xml: &str, frame_skip: usize) -> Result<Self, SimError> {
-        let path = if Path::new(xml).is_absolute() { PathBuf::from(xml) } else { assets_dir().join(xml) };
+        let path = if Path::new(xml).is_absolute() {
+            PathBuf::from(xml)
+        } else {
+            assets_dir().join(xml)
+        };
         if !path.is_file() {
             return Err(SimError::ModelMissing { path });
         }
         check_mujoco_version()?;
         quiet_log_file();
-        let model = MjModel::from_xml(&path)
-            .map_err(|e| SimError::ModelLoad { path: path.clone(), reason: format!("{e:?}") })?;
+        let model = MjModel::from_xml(&path).map_err(|e| SimError::ModelLoad {
+            path: path.clone(),
+            reason: format!("{e:?}"),
+        })?;
         let model = Arc::new(model);
         let data = MjData::new(model.clone());
         let (nq, nv, nu, nbody) = {
             let f = model.ffi();
-            (f.nq as usize, f.nv as usize, f.nu as usize, f.nbody as usize)
+            (
+                f.nq as usize,
+                f.nv as usize,
+                f.nu as usize,
+                f.nbody as usize,
+            )
         };
         let init_qpos = data.qpos().to_vec();
         let init_qvel = data.qvel().to_vec();
-        Ok(Self { model, data, frame_skip, init_qpos, init_qvel, nq, nv, nu, nbody })
+        Ok(Self {
+            model,
+            data,
+            frame_skip,
+            init_qpos,
+            init_qvel,
+            nq,
+            nv,
+            nu,
+            nbody,
+        })
     }
 
     /// Seconds per env step: `opt.timestep × frame_skip`.
@@ -111,7 +135,10 @@ impl Sim {
     /// values in these models (±1, ±3, ±0.4) are exact in f32, so f64 is the same number.
     pub fn ctrl_range(&self) -> (Vec<f64>, Vec<f64>) {
         let r = self.model.actuator_ctrlrange();
-        (r.iter().map(|x| x[0]).collect(), r.iter().map(|x| x[1]).collect())
+        (
+            r.iter().map(|x| x[0]).collect(),
+            r.iter().map(|x| x[1]).collect(),
+        )
     }
 
     /// `mj_resetData`.

@@ -38,7 +38,12 @@ impl Termination {
     /// Forward model step: `(obs, action) → next_obs` is terminal when `next_obs` is unhealthy.
     /// (Every v5 rule depends on the next state only; obs and action are in the signature so the
     /// rule can change without touching callers.)
-    pub fn is_terminal<F: Copy + Into<f64>>(self, _obs: &[F], _action: &[F], next_obs: &[F]) -> bool {
+    pub fn is_terminal<F: Copy + Into<f64>>(
+        self,
+        _obs: &[F],
+        _action: &[F],
+        next_obs: &[F],
+    ) -> bool {
         !self.is_healthy(next_obs)
     }
 
@@ -49,7 +54,12 @@ impl Termination {
 
     /// Batched [`Self::is_terminal`] over row-major `next_obs` (`obs_dim` per row); writes one flag
     /// per row into `out`. Returns the number of terminal rows.
-    pub fn terminal_batch_into<F: Copy + Into<f64>>(self, next_obs: &[F], obs_dim: usize, out: &mut [bool]) -> usize {
+    pub fn terminal_batch_into<F: Copy + Into<f64>>(
+        self,
+        next_obs: &[F],
+        obs_dim: usize,
+        out: &mut [bool],
+    ) -> usize {
         let mut n = 0;
         for (row, flag) in next_obs.chunks_exact(obs_dim.max(1)).zip(out.iter_mut()) {
             *flag = !self.is_healthy(row);
@@ -60,7 +70,12 @@ impl Termination {
 
     /// Batched [`Self::is_valid_predecessor`]; writes one flag per row. Returns the number of valid
     /// rows.
-    pub fn valid_batch_into<F: Copy + Into<f64>>(self, states: &[F], obs_dim: usize, out: &mut [bool]) -> usize {
+    pub fn valid_batch_into<F: Copy + Into<f64>>(
+        self,
+        states: &[F],
+        obs_dim: usize,
+        out: &mut [bool],
+    ) -> usize {
         let mut n = 0;
         for (row, flag) in states.chunks_exact(obs_dim.max(1)).zip(out.iter_mut()) {
             *flag = self.is_healthy(row);
@@ -82,13 +97,22 @@ mod tests {
             1.25, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, // tilted
         ];
         let mut term = [false; 3];
-        assert_eq!(Termination::Hopper.terminal_batch_into(&rows, 11, &mut term), 2);
+        assert_eq!(
+            Termination::Hopper.terminal_batch_into(&rows, 11, &mut term),
+            2
+        );
         assert_eq!(term, [false, true, true]);
         let mut valid = [false; 3];
-        assert_eq!(Termination::Hopper.valid_batch_into(&rows, 11, &mut valid), 1);
+        assert_eq!(
+            Termination::Hopper.valid_batch_into(&rows, 11, &mut valid),
+            1
+        );
         assert_eq!(valid, [true, false, false]);
         for (i, row) in rows.chunks(11).enumerate() {
-            assert_eq!(Termination::Hopper.is_terminal(row, &[0.0; 3], row), term[i]);
+            assert_eq!(
+                Termination::Hopper.is_terminal(row, &[0.0; 3], row),
+                term[i]
+            );
         }
     }
 

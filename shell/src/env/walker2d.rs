@@ -87,12 +87,23 @@ mod tests {
         let mut obs = [0.0f64; 17];
         obs[0] = 1.25;
         assert!(healthy_obs(&obs));
-        for (z, ok) in [(0.8, false), (0.8 + 1e-12, true), (2.0, false), (2.0 - 1e-12, true)] {
+        for (z, ok) in [
+            (0.8, false),
+            (0.8 + 1e-12, true),
+            (2.0, false),
+            (2.0 - 1e-12, true),
+        ] {
             obs[0] = z;
             assert_eq!(healthy_obs(&obs), ok, "z = {z}");
         }
         obs[0] = 1.25;
-        for (a, ok) in [(1.0, false), (-1.0, false), (0.999, true), (-0.999, true), (f64::NAN, false)] {
+        for (a, ok) in [
+            (1.0, false),
+            (-1.0, false),
+            (0.999, true),
+            (-0.999, true),
+            (f64::NAN, false),
+        ] {
             obs[1] = a;
             assert_eq!(healthy_obs(&obs), ok, "angle = {a}");
         }
