@@ -44,7 +44,10 @@ check() { # file sha256 -> 0 when the file exists and matches
 fetch() { # wheel-file sha256 pip-args...
   local file="$1" sum="$2"; shift 2
   if check "$wheels/$file" "$sum"; then return 0; fi
-  rm -f "$wheels/$file"
+  if [ -f "$wheels/$file" ]; then
+    echo "setup-mujoco: checksum mismatch for $wheels/$file (corrupt download?); deleting it and downloading again" >&2
+    rm -f "$wheels/$file"
+  fi
   echo "setup-mujoco: downloading $file from PyPI" >&2
   python3 -m pip download --quiet --no-deps --disable-pip-version-check -d "$wheels" "$@" \
     || die "could not download $file from PyPI (network?); re-run scripts/setup-mujoco.sh when PyPI is reachable"
