@@ -59,13 +59,7 @@ impl Activation {
 /// `max(x, 0)` (NaN stays NaN).
 #[inline]
 pub fn relu(x: f32) -> f32 {
-    if x > 0.0 {
-        x
-    } else if x.is_nan() {
-        x
-    } else {
-        0.0
-    }
+    if x > 0.0 || x.is_nan() { x } else { 0.0 }
 }
 
 /// Logistic sigmoid `1 / (1 + e^{−x})`, evaluated without overflow for large |x|.

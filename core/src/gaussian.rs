@@ -52,13 +52,7 @@ pub fn soft_bound_logvar_into(raw: &[f32], max: &[f32], min: &[f32], out: &mut [
 /// Clamps a log-std to [[`LOG_STD_MIN`], [`LOG_STD_MAX`]] (NaN stays NaN).
 #[inline]
 pub fn clamp_log_std(x: f32) -> f32 {
-    if x < LOG_STD_MIN {
-        LOG_STD_MIN
-    } else if x > LOG_STD_MAX {
-        LOG_STD_MAX
-    } else {
-        x
-    }
+    x.clamp(LOG_STD_MIN, LOG_STD_MAX)
 }
 
 /// Standard deviation from a log-variance: `exp(lv / 2)`.

@@ -43,3 +43,4 @@ pub use ensemble::{EliteChoice, Ensemble};
 pub use mlp::Mlp;
 pub use network::InferenceError;
 pub use reverse::ReversePolicy;
+pub mod rollout;

@@ -122,7 +122,7 @@ pub fn mean_pairwise_w2_diag(means: &[f32], stds: &[f32], dim: usize) -> Result<
     if means.is_empty() {
         return Ok(0.0);
     }
-    if means.len() % dim != 0 {
+    if !means.len().is_multiple_of(dim) {
         return Err(W2Error::LengthMismatch);
     }
     let n = means.len() / dim;
@@ -154,7 +154,7 @@ pub fn mean_w2_squared_to_others_diag(
     dim: usize,
     i: usize,
 ) -> Result<f32, W2Error> {
-    if means.len() != stds.len() || dim == 0 || means.len() % dim != 0 {
+    if means.len() != stds.len() || dim == 0 || !means.len().is_multiple_of(dim) {
         return Err(W2Error::LengthMismatch);
     }
     let n = means.len() / dim;
@@ -203,7 +203,7 @@ where
     let tol = scale * nalgebra::convert::<f64, T>(1e-6);
     let mut roots = eig.eigenvalues;
     for l in roots.iter_mut() {
-        if *l < -tol || !(*l == *l) {
+        if *l < -tol || (*l).partial_cmp(&T::zero()).is_none() {
             return Err(W2Error::NotPositiveSemidefinite);
         }
         *l = l.max(T::zero()).sqrt();

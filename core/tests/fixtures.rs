@@ -1,4 +1,5 @@
 //! Golden fixtures: blobs written by `fixtures/core/make_fixtures.py` (an independent encoder)
+#![allow(clippy::needless_range_loop)]
 //! with float64 reference outputs; the core must reproduce them within 1e-6 (relative to
 //! max(1, |expected|)).
 
