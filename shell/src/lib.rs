@@ -2,6 +2,7 @@
 //! algorithms, CLI.
 
 pub mod env;
+pub mod model;
 pub mod nn;
 pub mod rl;
 pub mod util;

@@ -1,0 +1,9 @@
+//! Learned dynamics: the probabilistic ensembles of DESIGN §1.2 (forward and backward), their
+//! maximum-likelihood training with holdout early stopping and elites, and the batched rollouts
+//! that fill the model pool.
+
+pub mod dataset;
+pub mod dynamics;
+
+pub use dataset::{Direction, Transitions};
+pub use dynamics::{DynamicsConfig, DynamicsModel, TrainReport};
