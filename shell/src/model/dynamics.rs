@@ -262,7 +262,7 @@ impl DynamicsModel {
         let mut best = self.ensemble.params().clone();
         let mut since_update = 0;
         let mut epochs = 0;
-        let mut last_train_nll = f64::NAN;
+        let mut last_train_nll;
         let batch = self.cfg.batch;
         let mut xb = vec![0.0f32; e * batch * d_in];
         let mut yb = vec![0.0f32; e * batch * d_out];
