@@ -19,6 +19,7 @@
 //! fallible call returns a small `#[non_exhaustive]` error enum.
 #![no_std]
 #![cfg_attr(not(feature = "capi"), forbid(unsafe_code))]
+#![cfg_attr(feature = "capi", deny(unsafe_code))]
 #![warn(missing_docs)]
 
 pub mod activation;
@@ -43,4 +44,6 @@ pub use ensemble::{EliteChoice, Ensemble};
 pub use mlp::Mlp;
 pub use network::InferenceError;
 pub use reverse::ReversePolicy;
+#[cfg(feature = "capi")]
+pub mod capi;
 pub mod rollout;
