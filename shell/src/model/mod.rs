@@ -4,6 +4,7 @@
 
 pub mod dataset;
 pub mod dynamics;
+pub mod rollout;
 
 pub use dataset::{Direction, Transitions};
 pub use dynamics::{DynamicsConfig, DynamicsModel, TrainReport};
