@@ -113,6 +113,7 @@ fn mean(it: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// A forward or backward dynamics ensemble.
+#[derive(Clone)]
 pub struct DynamicsModel {
     cfg: DynamicsConfig,
     obs_dim: usize,
@@ -382,6 +383,52 @@ impl DynamicsModel {
         Ok((mse, nll))
     }
 
+    /// Standardises raw inputs `x` (`[n][S + A]`) with this model's input statistics.
+    pub fn standardize_inputs(&self, x: &[f32]) -> Result<Vec<f32>, DynamicsError> {
+        let mut xs = x.to_vec();
+        standardize_in_place(&self.input_norm, &mut xs)?;
+        Ok(xs)
+    }
+
+    /// Standardises raw targets `y` (`[n][S + 1]`) with this model's target statistics.
+    pub fn standardize_targets(&self, y: &[f32]) -> Result<Vec<f32>, DynamicsError> {
+        let mut ys = y.to_vec();
+        standardize_in_place(&self.target_norm, &mut ys)?;
+        Ok(ys)
+    }
+
+    /// Per-member mean and log-variance (`[E][n][S + 1]`, standardised target units) for
+    /// already standardised inputs `xs` (`[n][S + A]`, the same rows for every member).
+    pub fn predict_standardized_into(
+        &self,
+        xs: &[f32],
+        mean: &mut [f32],
+        logvar: &mut [f32],
+    ) -> Result<(), DynamicsError> {
+        let n = xs.len() / self.inputs().max(1);
+        let mut ws = self.ensemble.predict_workspace(n.min(CHUNK));
+        let (e, d, d_in) = (self.cfg.members, self.targets(), self.inputs());
+        let mut rep = Vec::new();
+        let (mut cm, mut cl) = (Vec::new(), Vec::new());
+        for start in (0..n).step_by(CHUNK) {
+            let rows = CHUNK.min(n - start);
+            rep.clear();
+            for _ in 0..e {
+                rep.extend_from_slice(&xs[start * d_in..(start + rows) * d_in]);
+            }
+            cm.resize(e * rows * d, 0.0);
+            cl.resize(e * rows * d, 0.0);
+            self.ensemble
+                .predict_with_workspace(&rep, &mut ws, &mut cm, &mut cl)?;
+            for m in 0..e {
+                let dst = (m * n + start) * d..(m * n + start + rows) * d;
+                mean[dst.clone()].copy_from_slice(&cm[m * rows * d..(m + 1) * rows * d]);
+                logvar[dst].copy_from_slice(&cl[m * rows * d..(m + 1) * rows * d]);
+            }
+        }
+        Ok(())
+    }
+
     /// Per-member mean and log-variance for raw inputs `x` (`[n][S + A]`, the same rows for every
     /// member) in *standardised target units*: `mean`, `logvar` are `[E][n][S + 1]`.
     pub fn predict_all_members_into(
@@ -414,6 +461,9 @@ fn weight_decay_for(hidden_layers: usize) -> Vec<f64> {
     decay.push(mbpo[4]);
     decay
 }
+
+/// Rows per inference pass in [`DynamicsModel::predict_standardized_into`] (bounds memory).
+const CHUNK: usize = 8192;
 
 fn standardize_in_place(norm: &Standardizer<f32>, rows: &mut [f32]) -> Result<(), NnError> {
     let src = rows.to_vec();

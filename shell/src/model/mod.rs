@@ -5,6 +5,7 @@
 pub mod dataset;
 pub mod dynamics;
 pub mod rollout;
+pub mod stage2;
 
 pub use dataset::{Direction, Transitions};
 pub use dynamics::{DynamicsConfig, DynamicsModel, TrainReport};

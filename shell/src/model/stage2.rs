@@ -1,0 +1,739 @@
+//! Stage 2 of the model update, DEMBPO's first enhancement (DESIGN §1.3): starting from the
+//! stage-1 weights M2, minimise
+//!
+//!   L(M2) = λ(t) · bias(M2) + (1 − λ(t)) · shift(M1, M2)
+//!
+//! per member, with W2² between diagonal Gaussians in closed form (the core's formula, through
+//! [`crate::nn::loss::w2_squared_with_grad`]), everything in M2's standardised target units:
+//!
+//! - `shift`: mean over inputs (s, a) from `d^π_{M1}` of W2²(M1_i(s,a), M2_i(s,a)), member i
+//!   matched to member i. M1's predictions are converted from M1's own standardisation to M2's.
+//! - `bias` ("data", the default): mean over real transitions of W2²(M2_i(s,a), N(y, σ̂_i²)), with
+//!   σ̂_i the stage-1 member's predicted σ, held fixed — the stage-1 fit stands in for the
+//!   environment's noise, so the term pulls means to the data without collapsing variances.
+//!   "disagreement" (USB-PO style): mean W2² from member i to the other members.
+//!
+//! Up to 100 Adam steps (lr 1e-4, batch 1024 for each term), early stopping on the held-out
+//! composite loss (patience 10, relative improvement 1e-4), best weights restored — the stage-1
+//! weights count as the first candidate, so the objective never ends worse than stage 1 left it —
+//! and elites re-selected by holdout MSE. The ensemble keeps its per-layer weight decay.
+
+use rand::Rng;
+use rand::seq::SliceRandom;
+use thiserror::Error;
+
+use super::dataset::Transitions;
+use super::dynamics::{DynamicsError, DynamicsModel};
+use crate::nn::loss::{DiagGaussians, DiagGaussiansGrad, w2_squared_with_grad};
+use crate::nn::{Adam, AdamConfig, NnError};
+
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum Stage2Error {
+    #[error("stage 2 needs at least {needed} {what}, got {got}")]
+    TooFew {
+        what: &'static str,
+        needed: usize,
+        got: usize,
+    },
+    #[error("M1 and M2 have different shapes")]
+    Shape,
+    #[error("λ = {0} is outside [0, 1]")]
+    Lambda(f64),
+    #[error("the stage-2 loss is not finite at step {step}")]
+    NotFinite { step: usize },
+    #[error(transparent)]
+    Dynamics(#[from] DynamicsError),
+    #[error(transparent)]
+    Nn(#[from] NnError),
+}
+
+/// Which bias estimate stage 2 uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BiasEstimate {
+    /// W2² to the observed target with the stage-1 σ (DESIGN §1.3 default).
+    Data,
+    /// Mean W2² to the other members (USB-PO).
+    Disagreement,
+}
+
+/// Settings of stage 2 (DESIGN §1.3).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stage2Config {
+    pub max_steps: usize,
+    pub lr: f64,
+    pub batch: usize,
+    pub patience: usize,
+    pub min_rel_improvement: f64,
+    pub bias: BiasEstimate,
+    /// Rows of each kind kept out of training for early stopping and the reported terms.
+    pub holdout_rows: usize,
+    /// Rows of each kind stage 2 draws its batches from (a random subset of what it is given).
+    pub max_train_rows: usize,
+}
+
+impl Default for Stage2Config {
+    fn default() -> Self {
+        Self {
+            max_steps: 100,
+            lr: 1e-4,
+            batch: 1024,
+            patience: 10,
+            min_rel_improvement: 1e-4,
+            bias: BiasEstimate::Data,
+            holdout_rows: 2048,
+            max_train_rows: 50_000,
+        }
+    }
+}
+
+/// What stage 2 did, in standardised target units (means over members).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Stage2Report {
+    pub lambda: f64,
+    pub bias_before: f64,
+    pub shift_before: f64,
+    pub bias_after: f64,
+    pub shift_after: f64,
+    /// Adam steps taken (the restored weights may be from an earlier one).
+    pub steps: usize,
+    pub best_step: usize,
+    pub elites: Vec<usize>,
+    /// Holdout MSE of the means on real data, per member, after stage 2.
+    pub holdout_mse: Vec<f64>,
+}
+
+impl Stage2Report {
+    pub fn objective_before(&self) -> f64 {
+        self.lambda * self.bias_before + (1.0 - self.lambda) * self.shift_before
+    }
+    pub fn objective_after(&self) -> f64 {
+        self.lambda * self.bias_after + (1.0 - self.lambda) * self.shift_after
+    }
+}
+
+/// Fixed quantities of one kind of row: standardised inputs and, per member, the Gaussian the
+/// term compares M2 against (`[E][n][D]`).
+struct Rows {
+    x: Vec<f32>,
+    ref_mean: Vec<f32>,
+    ref_logvar: Vec<f32>,
+    n: usize,
+}
+
+impl Rows {
+    fn take(
+        &self,
+        idx: &[usize],
+        e: usize,
+        d_in: usize,
+        d: usize,
+        x: &mut Vec<f32>,
+        mean: &mut Vec<f32>,
+        logvar: &mut Vec<f32>,
+    ) {
+        x.clear();
+        mean.clear();
+        logvar.clear();
+        for m in 0..e {
+            for &i in idx {
+                x.extend_from_slice(&self.x[i * d_in..(i + 1) * d_in]);
+                let r = (m * self.n + i) * d..(m * self.n + i + 1) * d;
+                mean.extend_from_slice(&self.ref_mean[r.clone()]);
+                logvar.extend_from_slice(&self.ref_logvar[r]);
+            }
+        }
+    }
+}
+
+/// Runs stage 2 on `model` (M2, fresh from stage 1) against `m1` (the model as it was before this
+/// round's stage 1). `real` are real transitions; `shift_inputs` are raw inputs (s, a) drawn from
+/// `d^π_{M1}` (half model-pool pairs, half real states with current-policy actions).
+pub fn stage2_update<R: Rng>(
+    model: &mut DynamicsModel,
+    m1: &DynamicsModel,
+    lambda: f64,
+    real: &Transitions<'_>,
+    shift_inputs: &[f32],
+    cfg: &Stage2Config,
+    rng: &mut R,
+) -> Result<Stage2Report, Stage2Error> {
+    if !(0.0..=1.0).contains(&lambda) {
+        return Err(Stage2Error::Lambda(lambda));
+    }
+    if m1.inputs() != model.inputs()
+        || m1.config().members != model.config().members
+        || m1.config().direction != model.config().direction
+    {
+        return Err(Stage2Error::Shape);
+    }
+    let (e, d_in, d) = (model.config().members, model.inputs(), model.targets());
+    let needed = 16;
+    if real.len() < needed {
+        return Err(Stage2Error::TooFew {
+            what: "real transitions",
+            needed,
+            got: real.len(),
+        });
+    }
+    let n_shift = shift_inputs.len() / d_in;
+    if n_shift < needed {
+        return Err(Stage2Error::TooFew {
+            what: "shift inputs",
+            needed,
+            got: n_shift,
+        });
+    }
+
+    // Real rows: inputs and targets, standardised by M2; the reference Gaussian of the data bias
+    // is N(y, σ̂²) with σ̂ the stage-1 prediction.
+    let (mut xr, mut yr) = (Vec::new(), Vec::new());
+    real.model_rows_into(model.config().direction, &mut xr, &mut yr);
+    let (real_train, real_hold) = split(real.len(), cfg, rng);
+    let real_rows = |idx: &[usize]| -> Result<Rows, Stage2Error> {
+        let x = model.standardize_inputs(&gather(&xr, idx, d_in))?;
+        let y = model.standardize_targets(&gather(&yr, idx, d))?;
+        let n = idx.len();
+        let (mut mean, mut logvar) = (vec![0.0; e * n * d], vec![0.0; e * n * d]);
+        model.predict_standardized_into(&x, &mut mean, &mut logvar)?;
+        let ref_mean = (0..e).flat_map(|_| y.iter().copied()).collect();
+        Ok(Rows {
+            x,
+            ref_mean,
+            ref_logvar: logvar,
+            n,
+        })
+    };
+    let real_train = real_rows(&real_train)?;
+    let real_hold = real_rows(&real_hold)?;
+
+    // Shift rows: M1's Gaussians, converted into M2's standardised target units.
+    let (shift_train, shift_hold) = split(n_shift, cfg, rng);
+    let shift_rows = |idx: &[usize]| -> Result<Rows, Stage2Error> {
+        let raw = gather(shift_inputs, idx, d_in);
+        let n = idx.len();
+        let (mut mean, mut logvar) = (vec![0.0; e * n * d], vec![0.0; e * n * d]);
+        m1.predict_all_members_into(&raw, &mut mean, &mut logvar)?;
+        let (mu1, sd1) = (m1.target_norm().mean(), m1.target_norm().std());
+        let (mu2, sd2) = (model.target_norm().mean(), model.target_norm().std());
+        for (k, (m, lv)) in mean.iter_mut().zip(logvar.iter_mut()).enumerate() {
+            let j = k % d;
+            *m = (*m * sd1[j] + mu1[j] - mu2[j]) / sd2[j];
+            *lv += 2.0 * (sd1[j] / sd2[j]).ln();
+        }
+        Ok(Rows {
+            x: model.standardize_inputs(&raw)?,
+            ref_mean: mean,
+            ref_logvar: logvar,
+            n,
+        })
+    };
+    let shift_train = shift_rows(&shift_train)?;
+    let shift_hold = shift_rows(&shift_hold)?;
+
+    let mut adam = Adam::new(AdamConfig::with_lr(cfg.lr), model.ensemble().params());
+    let mut ws = model
+        .ensemble()
+        .workspace(cfg.batch.max(real_hold.n).max(shift_hold.n));
+    let mut terms =
+        |model: &mut DynamicsModel,
+         rows: &Rows,
+         idx: Option<&[usize]>,
+         kind: Term,
+         scale: f64,
+         grad: bool,
+         ws: &mut _| { evaluate(model, rows, idx, kind, cfg.bias, scale, grad, ws) };
+
+    let hold_all_r: Vec<usize> = (0..real_hold.n).collect();
+    let hold_all_s: Vec<usize> = (0..shift_hold.n).collect();
+    let mut holdout = |model: &mut DynamicsModel, ws: &mut _| -> Result<(f64, f64), Stage2Error> {
+        let b = terms(
+            model,
+            &real_hold,
+            Some(&hold_all_r),
+            Term::Bias,
+            1.0,
+            false,
+            ws,
+        )?;
+        let s = terms(
+            model,
+            &shift_hold,
+            Some(&hold_all_s),
+            Term::Shift,
+            1.0,
+            false,
+            ws,
+        )?;
+        Ok((b, s))
+    };
+    let (bias_before, shift_before) = holdout(model, &mut ws)?;
+    let objective = |b: f64, s: f64| lambda * b + (1.0 - lambda) * s;
+    let mut best = objective(bias_before, shift_before);
+    let mut best_params = model.params().clone();
+    let (mut best_step, mut since, mut steps) = (0, 0, 0);
+    let mut idx_r = vec![0usize; cfg.batch];
+    let mut idx_s = vec![0usize; cfg.batch];
+    while steps < cfg.max_steps {
+        for i in idx_r.iter_mut() {
+            *i = rng.random_range(0..real_train.n);
+        }
+        for i in idx_s.iter_mut() {
+            *i = rng.random_range(0..shift_train.n);
+        }
+        model.ensemble_mut().params_mut().zero_grad();
+        let mut loss = 0.0;
+        if lambda > 0.0 {
+            loss += terms(
+                model,
+                &real_train,
+                Some(&idx_r),
+                Term::Bias,
+                lambda,
+                true,
+                &mut ws,
+            )?;
+        }
+        if lambda < 1.0 {
+            loss += terms(
+                model,
+                &shift_train,
+                Some(&idx_s),
+                Term::Shift,
+                1.0 - lambda,
+                true,
+                &mut ws,
+            )?;
+        }
+        if !loss.is_finite() {
+            return Err(Stage2Error::NotFinite { step: steps });
+        }
+        adam.step(model.ensemble_mut().params_mut())?;
+        steps += 1;
+
+        let (b, s) = holdout(model, &mut ws)?;
+        let obj = objective(b, s);
+        if !obj.is_finite() {
+            return Err(Stage2Error::NotFinite { step: steps });
+        }
+        if obj < best && (best - obj) > cfg.min_rel_improvement * best.abs() {
+            best = obj;
+            best_params.copy_values_from(model.params())?;
+            best_step = steps;
+            since = 0;
+        } else {
+            since += 1;
+            if since >= cfg.patience {
+                break;
+            }
+        }
+    }
+    model
+        .ensemble_mut()
+        .params_mut()
+        .copy_values_from(&best_params)?;
+    let (bias_after, shift_after) = holdout(model, &mut ws)?;
+
+    // Elites again, by holdout MSE of the means on real data.
+    let n = real_hold.n;
+    let (mut mean, mut logvar) = (vec![0.0; e * n * d], vec![0.0; e * n * d]);
+    model.predict_standardized_into(&real_hold.x, &mut mean, &mut logvar)?;
+    let holdout_mse: Vec<f64> = (0..e)
+        .map(|m| {
+            let block = m * n * d..(m + 1) * n * d;
+            let se: f64 = mean[block.clone()]
+                .iter()
+                .zip(&real_hold.ref_mean[block])
+                .map(|(a, b)| f64::from(a - b).powi(2))
+                .sum();
+            se / (n * d) as f64
+        })
+        .collect();
+    let mut ranked: Vec<usize> = (0..e).collect();
+    ranked.sort_by(|&a, &b| holdout_mse[a].total_cmp(&holdout_mse[b]));
+    let mut elites = ranked[..model.config().elites.min(e)].to_vec();
+    elites.sort_unstable();
+    model.set_elites(elites.clone());
+    Ok(Stage2Report {
+        lambda,
+        bias_before,
+        shift_before,
+        bias_after,
+        shift_after,
+        steps,
+        best_step,
+        elites,
+        holdout_mse,
+    })
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Term {
+    Bias,
+    Shift,
+}
+
+/// `scale ·` (mean over members of) the term on the rows `idx` of `rows`; with `grad`, backward
+/// into the ensemble's parameter gradients (accumulating).
+#[allow(clippy::too_many_arguments)]
+fn evaluate(
+    model: &mut DynamicsModel,
+    rows: &Rows,
+    idx: Option<&[usize]>,
+    term: Term,
+    bias: BiasEstimate,
+    scale: f64,
+    grad: bool,
+    ws: &mut crate::nn::ensemble::EnsembleWorkspace<f32>,
+) -> Result<f64, Stage2Error> {
+    let (e, d_in, d) = (model.config().members, model.inputs(), model.targets());
+    let all: Vec<usize>;
+    let idx = match idx {
+        Some(i) => i,
+        None => {
+            all = (0..rows.n).collect();
+            &all
+        }
+    };
+    let b = idx.len();
+    let (mut x, mut rm, mut rl) = (Vec::new(), Vec::new(), Vec::new());
+    rows.take(idx, e, d_in, d, &mut x, &mut rm, &mut rl);
+    model.ensemble().forward_with_workspace(&x, ws)?;
+    let (mean, logvar) = (ws.mean().to_vec(), ws.logvar().to_vec());
+    let n = mean.len();
+    let (mut sa, mut sb) = (vec![0.0f32; n], vec![0.0f32; n]);
+    let (mut gm, mut gl) = (vec![0.0f32; n], vec![0.0f32; n]);
+    let value = if term == Term::Bias && bias == BiasEstimate::Disagreement {
+        disagreement(&mean, &logvar, e, b, d, scale, &mut gm, &mut gl)
+    } else {
+        // Bias ("data"): the reference is N(y, σ̂²); shift: M1's Gaussian. Mean over E·B rows =
+        // mean over members of each member's mean over its rows.
+        w2_squared_with_grad(
+            DiagGaussians {
+                mean: &mean,
+                logvar: &logvar,
+            },
+            DiagGaussians {
+                mean: &rm,
+                logvar: &rl,
+            },
+            d,
+            scale,
+            &mut sa,
+            &mut sb,
+            grad.then_some(DiagGaussiansGrad {
+                mean: &mut gm,
+                logvar: &mut gl,
+            }),
+            None,
+        )
+    };
+    if grad {
+        model.ensemble_mut().backward_with_workspace(&gm, &gl, ws)?;
+    }
+    Ok(value)
+}
+
+/// USB-PO's disagreement bias: `scale ·` mean over members i of the mean over j ≠ i of
+/// W2²(M2_i, M2_j), on the same rows; gradients flow to both sides of every pair.
+#[allow(clippy::too_many_arguments)]
+fn disagreement(
+    mean: &[f32],
+    logvar: &[f32],
+    e: usize,
+    b: usize,
+    d: usize,
+    scale: f64,
+    gm: &mut [f32],
+    gl: &mut [f32],
+) -> f64 {
+    gm.fill(0.0);
+    gl.fill(0.0);
+    if e < 2 {
+        return 0.0;
+    }
+    let block = b * d;
+    let (mut sa, mut sb) = (vec![0.0f32; block], vec![0.0f32; block]);
+    let (mut ga_m, mut ga_l, mut gb_m, mut gb_l) = (
+        vec![0.0f32; block],
+        vec![0.0f32; block],
+        vec![0.0f32; block],
+        vec![0.0f32; block],
+    );
+    // Each ordered pair (i, j) weighs 1 / (E · (E − 1)).
+    let pair_scale = scale / (e * (e - 1)) as f64;
+    let mut total = 0.0;
+    for i in 0..e {
+        for j in 0..e {
+            if i == j {
+                continue;
+            }
+            let (ri, rj) = (i * block..(i + 1) * block, j * block..(j + 1) * block);
+            total += w2_squared_with_grad(
+                DiagGaussians {
+                    mean: &mean[ri.clone()],
+                    logvar: &logvar[ri.clone()],
+                },
+                DiagGaussians {
+                    mean: &mean[rj.clone()],
+                    logvar: &logvar[rj.clone()],
+                },
+                d,
+                pair_scale,
+                &mut sa,
+                &mut sb,
+                Some(DiagGaussiansGrad {
+                    mean: &mut ga_m,
+                    logvar: &mut ga_l,
+                }),
+                Some(DiagGaussiansGrad {
+                    mean: &mut gb_m,
+                    logvar: &mut gb_l,
+                }),
+            );
+            for k in 0..block {
+                gm[ri.start + k] += ga_m[k];
+                gl[ri.start + k] += ga_l[k];
+                gm[rj.start + k] += gb_m[k];
+                gl[rj.start + k] += gb_l[k];
+            }
+        }
+    }
+    total
+}
+
+fn gather(src: &[f32], idx: &[usize], w: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(idx.len() * w);
+    for &i in idx {
+        out.extend_from_slice(&src[i * w..(i + 1) * w]);
+    }
+    out
+}
+
+/// A random holdout of at most `holdout_rows` (and at most a fifth of the data) and a training
+/// subset of at most `max_train_rows` from the rest.
+fn split<R: Rng>(n: usize, cfg: &Stage2Config, rng: &mut R) -> (Vec<usize>, Vec<usize>) {
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(rng);
+    let hold = cfg.holdout_rows.min(n / 5).max(1);
+    let (h, t) = order.split_at(hold);
+    (t[..t.len().min(cfg.max_train_rows)].to_vec(), h.to_vec())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{Direction, DynamicsConfig};
+    use crate::nn::{Gemm, MatrixMultiply};
+    use dembpo_core::schedule::LambdaSchedule;
+    use rand::SeedableRng;
+    use rand_xoshiro::Xoshiro256PlusPlus;
+    use std::sync::Arc;
+
+    struct Data {
+        obs: Vec<f32>,
+        act: Vec<f32>,
+        rew: Vec<f32>,
+        next: Vec<f32>,
+    }
+
+    impl Data {
+        fn view(&self) -> Transitions<'_> {
+            Transitions {
+                obs: &self.obs,
+                actions: &self.act,
+                rewards: &self.rew,
+                next_obs: &self.next,
+                obs_dim: 3,
+                act_dim: 1,
+            }
+        }
+        /// Raw model inputs (s, a) of these transitions (stand-ins for d^π_{M1} samples).
+        fn inputs(&self) -> Vec<f32> {
+            (0..self.rew.len())
+                .flat_map(|i| {
+                    self.obs[i * 3..i * 3 + 3]
+                        .iter()
+                        .copied()
+                        .chain([self.act[i]])
+                })
+                .collect()
+        }
+    }
+
+    /// s' = A s + B a + N(0, 0.05²) with a nonlinearity in the reward.
+    fn system(n: usize, seed: u64) -> Data {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let mut d = Data {
+            obs: vec![],
+            act: vec![],
+            rew: vec![],
+            next: vec![],
+        };
+        for _ in 0..n {
+            let s: [f32; 3] = [
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            ];
+            let u: f32 = rng.random_range(-1.0..1.0);
+            let mut z = [0.0f32; 3];
+            dembpo_core::random::fill_standard_normal(&mut rng, &mut z);
+            let next = [
+                0.8 * s[0] + 0.1 * s[1] + 0.3 * u,
+                -0.1 * s[0] + 0.9 * s[1],
+                0.2 * s[1] + 0.7 * s[2] - 0.2 * u,
+            ];
+            d.obs.extend(s);
+            d.act.push(u);
+            d.rew.push(s[0] * s[1]);
+            d.next.extend(next.iter().zip(z).map(|(v, e)| v + 0.05 * e));
+        }
+        d
+    }
+
+    /// M1 after a first round on `first`, M2 after a deliberately short stage 1 on `second`.
+    fn models(first: &Data, second: &Data) -> (DynamicsModel, DynamicsModel) {
+        let gemm: Arc<dyn Gemm<f32>> = Arc::new(MatrixMultiply::new(1).unwrap());
+        let cfg = DynamicsConfig {
+            hidden: vec![32, 32],
+            members: 4,
+            elites: 3,
+            max_epochs: Some(8),
+            ..DynamicsConfig::mbpo(Direction::Forward)
+        };
+        let mut m = DynamicsModel::new(cfg, 3, 1, gemm, 11).unwrap();
+        m.train(&first.view()).unwrap();
+        let m1 = m.clone();
+        m.train(&second.view()).unwrap();
+        (m1, m)
+    }
+
+    fn cfg() -> Stage2Config {
+        Stage2Config {
+            holdout_rows: 512,
+            ..Stage2Config::default()
+        }
+    }
+
+    #[test]
+    fn lambda_one_lowers_the_bias() {
+        let (first, second) = (system(1500, 1), system(3000, 2));
+        let (m1, mut m2) = models(&first, &second);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let r = stage2_update(
+            &mut m2,
+            &m1,
+            1.0,
+            &second.view(),
+            &second.inputs(),
+            &cfg(),
+            &mut rng,
+        )
+        .unwrap();
+        assert!(r.bias_after < r.bias_before, "{r:?}");
+        assert!(r.steps > 0 && r.best_step > 0, "{r:?}");
+        assert_eq!(m2.elites(), r.elites.as_slice());
+    }
+
+    #[test]
+    fn lambda_zero_stays_close_to_m1() {
+        let (first, second) = (system(1500, 1), system(3000, 2));
+        let (m1, mut m2) = models(&first, &second);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
+        let r = stage2_update(
+            &mut m2,
+            &m1,
+            0.0,
+            &second.view(),
+            &first.inputs(),
+            &cfg(),
+            &mut rng,
+        )
+        .unwrap();
+        assert!(r.shift_after < r.shift_before, "{r:?}");
+        // Pulled most of the way back to M1 within stage 2's 100 small steps.
+        assert!(r.shift_after < 0.7 * r.shift_before, "{r:?}");
+        // The data fit pays for it: λ = 0 does not care about the bias.
+        assert!(r.bias_after >= 0.9 * r.bias_before, "{r:?}");
+    }
+
+    #[test]
+    fn default_schedule_never_ends_worse_than_stage_one() {
+        let (first, second) = (system(1500, 5), system(3000, 6));
+        let (m1, mut m2) = models(&first, &second);
+        let lambda = LambdaSchedule::DECAY.lambda(1).unwrap();
+        assert!((0.79..0.8).contains(&lambda), "λ(1) = {lambda}");
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+        let r = stage2_update(
+            &mut m2,
+            &m1,
+            lambda,
+            &second.view(),
+            &first.inputs(),
+            &cfg(),
+            &mut rng,
+        )
+        .unwrap();
+        assert!(r.objective_after() <= r.objective_before(), "{r:?}");
+        assert!(
+            r.objective_after() < r.objective_before(),
+            "stage 2 should find some improvement: {r:?}"
+        );
+    }
+
+    #[test]
+    fn disagreement_bias_pulls_members_together() {
+        let (first, second) = (system(1500, 7), system(3000, 8));
+        let (m1, mut m2) = models(&first, &second);
+        let c = Stage2Config {
+            bias: BiasEstimate::Disagreement,
+            ..cfg()
+        };
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(6);
+        let r = stage2_update(
+            &mut m2,
+            &m1,
+            1.0,
+            &second.view(),
+            &first.inputs(),
+            &c,
+            &mut rng,
+        )
+        .unwrap();
+        assert!(r.bias_after < r.bias_before, "{r:?}");
+    }
+
+    #[test]
+    fn bad_lambda_and_too_little_data_are_errors() {
+        let (first, second) = (system(1500, 1), system(300, 2));
+        let (m1, mut m2) = models(&first, &second);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+        let e = stage2_update(
+            &mut m2,
+            &m1,
+            1.5,
+            &second.view(),
+            &first.inputs(),
+            &cfg(),
+            &mut rng,
+        )
+        .unwrap_err();
+        assert_eq!(e.to_string(), "λ = 1.5 is outside [0, 1]");
+        let e = stage2_update(
+            &mut m2,
+            &m1,
+            0.5,
+            &second.view(),
+            &first.inputs()[..40],
+            &cfg(),
+            &mut rng,
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "stage 2 needs at least 16 shift inputs, got 10"
+        );
+    }
+}
