@@ -247,7 +247,7 @@ pub fn stage2_update<R: Rng>(
 
     let hold_all_r: Vec<usize> = (0..real_hold.n).collect();
     let hold_all_s: Vec<usize> = (0..shift_hold.n).collect();
-    let mut holdout = |model: &mut DynamicsModel, ws: &mut _| -> Result<(f64, f64), Stage2Error> {
+    let holdout = |model: &mut DynamicsModel, ws: &mut _| -> Result<(f64, f64), Stage2Error> {
         let b = terms(
             model,
             &real_hold,
