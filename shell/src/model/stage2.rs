@@ -123,6 +123,7 @@ struct Rows {
 }
 
 impl Rows {
+    #[allow(clippy::too_many_arguments)]
     fn take(
         &self,
         idx: &[usize],
@@ -236,7 +237,7 @@ pub fn stage2_update<R: Rng>(
     let mut ws = model
         .ensemble()
         .workspace(cfg.batch.max(real_hold.n).max(shift_hold.n));
-    let mut terms =
+    let terms =
         |model: &mut DynamicsModel,
          rows: &Rows,
          idx: Option<&[usize]>,
