@@ -4,6 +4,7 @@
 
 pub mod dataset;
 pub mod dynamics;
+pub mod reverse_policy;
 pub mod rollout;
 pub mod stage2;
 

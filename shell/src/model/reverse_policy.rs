@@ -1,0 +1,260 @@
+//! The reverse policy π⁻¹(a | s') of DESIGN §1.4 (after BMPO): which action led into a state.
+//! An MLP 2×256 ReLU with a Gaussian head — mean squashed by tanh into the normalised action box,
+//! log-variance soft-bounded to [−10, 1] — trained by maximum likelihood on the most recent
+//! 10 000 real transitions, one Adam step (lr 3e-4, batch 256) per environment step. Samples are
+//! clipped to the action bounds [−1, 1]. Backward rollouts use it to choose the action of each
+//! generated predecessor.
+
+use std::sync::Arc;
+
+use dembpo_core::gaussian::{REVERSE_LOGVAR_MAX, REVERSE_LOGVAR_MIN, std_from_logvar};
+use dembpo_core::random::fill_standard_normal;
+use rand::{Rng, RngCore};
+
+use super::rollout::BatchPolicy;
+use crate::nn::loss::gaussian_nll_with_grad;
+use crate::nn::{
+    Activation, Adam, AdamConfig, Backward, GaussianHead, Gemm, MeanSquash, Mlp, MlpSpec,
+    MlpWorkspace, NnError, PredictWorkspace,
+};
+
+/// Settings (DESIGN §1.4).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReversePolicyConfig {
+    pub hidden: Vec<usize>,
+    pub lr: f64,
+    pub batch: usize,
+    /// Train on the last this many real transitions.
+    pub recent: usize,
+}
+
+impl Default for ReversePolicyConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![256, 256],
+            lr: 3e-4,
+            batch: 256,
+            recent: 10_000,
+        }
+    }
+}
+
+#[derive(Clone)]
+pub struct ReversePolicy {
+    cfg: ReversePolicyConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    mlp: Mlp<f32>,
+    head: GaussianHead,
+    adam: Adam<f32>,
+    ws: MlpWorkspace<f32>,
+    x: Vec<f32>,
+    y: Vec<f32>,
+    mean: Vec<f32>,
+    logvar: Vec<f32>,
+    grad_mean: Vec<f32>,
+    grad_logvar: Vec<f32>,
+    grad_raw: Vec<f32>,
+    /// Predict-path buffers, grown on demand.
+    raw: Vec<f32>,
+    noise: Vec<f32>,
+}
+
+impl ReversePolicy {
+    pub fn new<R: Rng + ?Sized>(
+        cfg: ReversePolicyConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        gemm: Arc<dyn Gemm<f32>>,
+        rng: &mut R,
+    ) -> Result<Self, NnError> {
+        let spec = MlpSpec::plain(obs_dim, &cfg.hidden, 2 * act_dim, Activation::Relu);
+        let mlp = Mlp::new(spec, gemm, rng)?;
+        let head = GaussianHead::fixed(
+            1,
+            act_dim,
+            MeanSquash::Tanh,
+            f64::from(REVERSE_LOGVAR_MIN),
+            f64::from(REVERSE_LOGVAR_MAX),
+        );
+        let adam = Adam::new(AdamConfig::with_lr(cfg.lr), mlp.params());
+        let b = cfg.batch;
+        Ok(Self {
+            ws: mlp.workspace(b),
+            x: vec![0.0; b * obs_dim],
+            y: vec![0.0; b * act_dim],
+            mean: vec![0.0; b * act_dim],
+            logvar: vec![0.0; b * act_dim],
+            grad_mean: vec![0.0; b * act_dim],
+            grad_logvar: vec![0.0; b * act_dim],
+            grad_raw: vec![0.0; 2 * b * act_dim],
+            raw: Vec::new(),
+            noise: Vec::new(),
+            cfg,
+            obs_dim,
+            act_dim,
+            mlp,
+            head,
+            adam,
+        })
+    }
+
+    pub fn config(&self) -> &ReversePolicyConfig {
+        &self.cfg
+    }
+    pub fn mlp(&self) -> &Mlp<f32> {
+        &self.mlp
+    }
+    pub fn head(&self) -> &GaussianHead {
+        &self.head
+    }
+
+    /// One maximum-likelihood step on a batch drawn from the last `recent` of `n` real
+    /// transitions, read through `row(i, next_obs, action)` (which fills s' and a of transition i).
+    /// Returns the batch's Gaussian NLL per dimension. Allocation-free.
+    pub fn train_step<R: Rng + ?Sized>(
+        &mut self,
+        n: usize,
+        rng: &mut R,
+        mut row: impl FnMut(usize, &mut [f32], &mut [f32]),
+    ) -> Result<f64, NnError> {
+        let (s, a, b) = (self.obs_dim, self.act_dim, self.cfg.batch);
+        if n == 0 {
+            return Ok(f64::NAN);
+        }
+        let first = n.saturating_sub(self.cfg.recent);
+        for k in 0..b {
+            let i = rng.random_range(first..n);
+            row(
+                i,
+                &mut self.x[k * s..(k + 1) * s],
+                &mut self.y[k * a..(k + 1) * a],
+            );
+        }
+        self.mlp.params_mut().zero_grad();
+        let raw = self.mlp.forward_with_workspace(&self.x, &mut self.ws)?;
+        self.head
+            .forward_into(self.mlp.params(), raw, &mut self.mean, &mut self.logvar)?;
+        let nll = gaussian_nll_with_grad(
+            &self.mean,
+            &self.logvar,
+            &self.y,
+            1,
+            &mut self.grad_mean,
+            &mut self.grad_logvar,
+            None,
+        );
+        self.head.backward(
+            self.mlp.params_mut(),
+            self.ws.output(),
+            &self.grad_mean,
+            &self.grad_logvar,
+            &mut self.grad_raw,
+        )?;
+        self.mlp
+            .backward_with_workspace(&self.grad_raw, &mut self.ws, Backward::PARAMS)?;
+        self.adam.step(self.mlp.params_mut())?;
+        Ok(nll / a as f64)
+    }
+
+    /// Mean and log-variance of π⁻¹(· | s') for rows of `next_obs` (`n × S` → `n × A` each).
+    pub fn predict_into(
+        &mut self,
+        next_obs: &[f32],
+        mean: &mut [f32],
+        logvar: &mut [f32],
+    ) -> Result<(), NnError> {
+        let n = next_obs.len() / self.obs_dim.max(1);
+        let mut ws: PredictWorkspace<f32> = self.mlp.predict_workspace(n);
+        self.raw.resize(2 * n * self.act_dim, 0.0);
+        self.mlp
+            .predict_with_workspace(next_obs, &mut ws, &mut self.raw)?;
+        self.head
+            .forward_into(self.mlp.params(), &self.raw, mean, logvar)
+    }
+}
+
+impl BatchPolicy for ReversePolicy {
+    fn sample_actions_into(
+        &mut self,
+        states: &[f32],
+        rng: &mut dyn RngCore,
+        actions: &mut [f32],
+    ) -> Result<(), String> {
+        let mut logvar = vec![0.0; actions.len()];
+        self.predict_into(states, actions, &mut logvar)
+            .map_err(|e| e.to_string())?;
+        self.noise.resize(actions.len(), 0.0);
+        fill_standard_normal(rng, &mut self.noise);
+        for ((a, lv), z) in actions.iter_mut().zip(&logvar).zip(&self.noise) {
+            *a = (*a + std_from_logvar(*lv) * z).clamp(-1.0, 1.0);
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::MatrixMultiply;
+    use rand::SeedableRng;
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    #[test]
+    fn recovers_a_known_action_distribution() {
+        // a | s' ~ N(0.5·tanh(s'_0) − 0.3·s'_1, 0.1²): the reverse policy must learn the mean
+        // and the spread.
+        let (s, a) = (2usize, 1usize);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+        let n = 20_000;
+        let mut next = vec![0.0f32; n * s];
+        let mut act = vec![0.0f32; n * a];
+        let truth = |x: &[f32]| 0.5 * x[0].tanh() - 0.3 * x[1];
+        for i in 0..n {
+            next[i * s] = rng.random_range(-2.0..2.0);
+            next[i * s + 1] = rng.random_range(-1.0..1.0);
+            act[i] = truth(&next[i * s..i * s + 2])
+                + 0.1 * dembpo_core::random::standard_normal(&mut rng);
+        }
+        let gemm: Arc<dyn Gemm<f32>> = Arc::new(MatrixMultiply::new(1).unwrap());
+        let cfg = ReversePolicyConfig {
+            hidden: vec![64, 64],
+            lr: 1e-3,
+            recent: n,
+            ..Default::default()
+        };
+        let mut pi = ReversePolicy::new(cfg, s, a, gemm, &mut rng).unwrap();
+        let mut last = 0.0;
+        for _ in 0..3000 {
+            last = pi
+                .train_step(n, &mut rng, |i, x, y| {
+                    x.copy_from_slice(&next[i * s..(i + 1) * s]);
+                    y.copy_from_slice(&act[i * a..(i + 1) * a]);
+                })
+                .unwrap();
+        }
+        assert!(last < -1.5, "NLL per dim {last}");
+        let probe: Vec<f32> = vec![-1.5, 0.5, 0.0, 0.0, 1.0, -0.8, 2.0, 1.0];
+        let (mut mean, mut logvar) = (vec![0.0; 4], vec![0.0; 4]);
+        pi.predict_into(&probe, &mut mean, &mut logvar).unwrap();
+        for k in 0..4 {
+            let want = truth(&probe[2 * k..2 * k + 2]);
+            assert!(
+                (mean[k] - want).abs() < 0.05,
+                "probe {k}: mean {} vs {want}",
+                mean[k]
+            );
+            let sigma = std_from_logvar(logvar[k]);
+            assert!((sigma - 0.1).abs() < 0.03, "probe {k}: σ {sigma}");
+        }
+        // Samples stay inside the action box.
+        let mut out = vec![0.0; 4];
+        pi.sample_actions_into(
+            &[9.0, -9.0, 9.0, -9.0, 0.0, 0.0, 1.0, 1.0],
+            &mut rng,
+            &mut out,
+        )
+        .unwrap();
+        assert!(out.iter().all(|v| (-1.0..=1.0).contains(v)));
+    }
+}
