@@ -29,10 +29,7 @@ impl Activation {
             Self::Tanh => values.iter_mut().for_each(|v| *v = v.tanh()),
             Self::Silu => {
                 assert_eq!(aux.len(), values.len(), "SiLU keeps σ(z) for backward");
-                for (v, s) in values.iter_mut().zip(aux.iter_mut()) {
-                    *s = v.sigmoid();
-                    *v *= *s;
-                }
+                T::silu_train_slice(values, aux);
             }
         }
     }
@@ -40,7 +37,7 @@ impl Activation {
     /// Forward without keeping anything for backward (inference).
     pub fn forward_in_place<T: Scalar>(self, values: &mut [T]) {
         match self {
-            Self::Silu => values.iter_mut().for_each(|v| *v = v.silu()),
+            Self::Silu => T::silu_slice(values),
             _ => self.forward_train_in_place(values, &mut []),
         }
     }
@@ -53,10 +50,9 @@ impl Activation {
         match self {
             Self::Identity => {}
             Self::Relu => {
+                // a select, not a branch: signs are random, a branch mispredicts half the time
                 for (g, h) in grad.iter_mut().zip(outputs) {
-                    if *h <= T::ZERO {
-                        *g = T::ZERO;
-                    }
+                    *g = if *h > T::ZERO { *g } else { T::ZERO };
                 }
             }
             Self::Tanh => {
@@ -66,9 +62,7 @@ impl Activation {
             }
             Self::Silu => {
                 assert_eq!(aux.len(), grad.len());
-                for ((g, h), s) in grad.iter_mut().zip(outputs).zip(aux) {
-                    *g *= *s + *h * (T::ONE - *s);
-                }
+                T::silu_backward_slice(grad, outputs, aux);
             }
         }
     }

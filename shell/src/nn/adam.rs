@@ -159,14 +159,63 @@ impl<T: Scalar> Adam<T> {
             let g = &grads[range.clone()];
             let m = &mut self.state.m[range.clone()];
             let v = &mut self.state.v[range];
-            for (((p, g), m), v) in theta.iter_mut().zip(g).zip(m).zip(v) {
-                let g = *g + decay * *p;
-                *m += b1c * (g - *m);
-                *v = b2 * *v + b2c * g * g;
-                *p -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
-            }
+            let k = AdamKernel {
+                decay,
+                b1c,
+                b2,
+                b2c,
+                step_size,
+                bc2_sqrt,
+                eps,
+            };
+            k.run(theta, g, m, v);
         }
         Ok(norm)
+    }
+}
+
+/// One tensor's element-wise Adam update, with its constants.
+#[derive(Clone, Copy)]
+struct AdamKernel<T> {
+    decay: T,
+    b1c: T,
+    b2: T,
+    b2c: T,
+    step_size: T,
+    bc2_sqrt: T,
+    eps: T,
+}
+
+impl<T: Scalar> AdamKernel<T> {
+    #[inline(always)]
+    fn body(self, theta: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
+        for (((p, g), m), v) in theta.iter_mut().zip(g).zip(m).zip(v) {
+            let g = *g + self.decay * *p;
+            *m += self.b1c * (g - *m);
+            *v = self.b2 * *v + self.b2c * g * g;
+            *p -= self.step_size * *m / (v.sqrt() / self.bc2_sqrt + self.eps);
+        }
+    }
+
+    /// [`AdamKernel::body`] compiled for AVX-512 when the CPU has it (the crate targets baseline
+    /// x86-64, whose SSE2 code is 4-wide; the update is ~9% of an ensemble step there).
+    fn run(self, theta: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            #[target_feature(enable = "avx512f")]
+            fn avx512<T: Scalar>(
+                k: AdamKernel<T>,
+                theta: &mut [T],
+                g: &[T],
+                m: &mut [T],
+                v: &mut [T],
+            ) {
+                k.body(theta, g, m, v)
+            }
+            // SAFETY: the CPU supports AVX-512F (checked just above).
+            return unsafe { avx512(self, theta, g, m, v) };
+        }
+        self.body(theta, g, m, v)
     }
 }
 

@@ -23,7 +23,7 @@ pub enum InputLayout {
 }
 
 impl InputLayout {
-    fn member_input<'a, T>(self, x: &'a [T], member: usize, rows: usize) -> &'a [T] {
+    fn member_input<T>(self, x: &[T], member: usize, rows: usize) -> &[T] {
         match self {
             Self::PerMember => &x[member * rows..(member + 1) * rows],
             Self::Shared => &x[..rows],
@@ -111,21 +111,39 @@ impl Dense {
         );
         assert_eq!(y.len(), self.members * batch * out, "dense output");
         for e in 0..self.members {
-            let w = &params.values()[self.weight.member_range(e)];
-            let b = &params.values()[self.bias.member_range(e)];
             let xe = layout.member_input(x, e, batch * inp);
             let ye = &mut y[e * batch * out..(e + 1) * batch * out];
-            for row in ye.chunks_exact_mut(out) {
-                row.copy_from_slice(b);
-            }
-            gemm.gemm(
-                T::ONE,
-                MatRef::row_major(xe, batch, inp),
-                MatRef::row_major(w, out, inp).t(),
-                T::ONE,
-                MatMut::row_major(ye, batch, out),
-            );
+            self.forward_member(gemm, params, e, xe, ye);
         }
+    }
+
+    /// `y = x·W_eᵀ + b_e` for member `member` alone: `x` is `[rows][in]`, `y` `[rows][out]`.
+    pub fn forward_member<T: Scalar>(
+        &self,
+        gemm: &dyn Gemm<T>,
+        params: &Params<T>,
+        member: usize,
+        x: &[T],
+        y: &mut [T],
+    ) {
+        let (inp, out) = (self.inputs, self.outputs);
+        let rows = x.len() / inp;
+        assert!(
+            x.len() == rows * inp && y.len() == rows * out,
+            "dense member shapes"
+        );
+        let w = &params.values()[self.weight.member_range(member)];
+        let b = &params.values()[self.bias.member_range(member)];
+        for row in y.chunks_exact_mut(out) {
+            row.copy_from_slice(b);
+        }
+        gemm.gemm(
+            T::ONE,
+            MatRef::row_major(x, rows, inp),
+            MatRef::row_major(w, out, inp).t(),
+            T::ONE,
+            MatMut::row_major(y, rows, out),
+        );
     }
 
     /// Given `dy` = ∂L/∂y (`[E][batch][out]`) and the forward input `x`: accumulates

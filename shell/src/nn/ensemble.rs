@@ -141,11 +141,12 @@ impl<T: Scalar> GaussianEnsemble<T> {
         }
     }
 
+    /// An inference workspace for batches of up to `capacity` rows per member (larger ones
+    /// work too: inference runs in chunks of [`super::mlp::PREDICT_CHUNK_ROWS`] rows).
     pub fn predict_workspace(&self, capacity: usize) -> EnsemblePredictWorkspace<T> {
-        EnsemblePredictWorkspace {
-            mlp: self.mlp.predict_workspace(capacity),
-            raw: vec![T::ZERO; 2 * self.members() * capacity * self.targets()],
-        }
+        let mlp = self.mlp.predict_workspace(capacity);
+        let raw = vec![T::ZERO; mlp.rows() * 2 * self.targets()];
+        EnsemblePredictWorkspace { mlp, raw }
     }
 
     /// Training forward pass of `x` (`[E][B][in]`); mean and log-variance land in `ws`.
@@ -237,7 +238,8 @@ impl<T: Scalar> GaussianEnsemble<T> {
         })
     }
 
-    /// Inference: mean and log-variance (`[E][B][D]` each) of `x` (`[E][B][in]`).
+    /// Inference: mean and log-variance (`[E][B][D]` each) of `x` (`[E][B][in]`), member by
+    /// member in cache-sized chunks of rows. Allocation-free.
     pub fn predict_with_workspace(
         &self,
         x: &[T],
@@ -245,18 +247,42 @@ impl<T: Scalar> GaussianEnsemble<T> {
         mean: &mut [T],
         logvar: &mut [T],
     ) -> Result<(), NnError> {
-        let rows = x.len() / self.mlp.inputs().max(1);
-        let n = rows * 2 * self.targets();
-        if n > ws.raw.len() {
-            return Err(NnError::BatchTooLarge {
-                batch: rows / self.members().max(1),
-                capacity: ws.mlp.capacity(),
+        let (members, inputs, d) = (self.members(), self.mlp.inputs(), self.targets());
+        let per_row = members * inputs;
+        if !x.len().is_multiple_of(per_row) {
+            return Err(NnError::Shape {
+                what: "input batch",
+                expected: per_row,
+                got: x.len(),
             });
         }
-        self.mlp
-            .predict_with_workspace(x, &mut ws.mlp, &mut ws.raw[..n])?;
-        self.head
-            .forward_into(self.mlp.params(), &ws.raw[..n], mean, logvar)
+        let batch = x.len() / per_row;
+        let n = members * batch * d;
+        if mean.len() != n || logvar.len() != n {
+            return Err(NnError::Shape {
+                what: "ensemble prediction",
+                expected: n,
+                got: mean.len(),
+            });
+        }
+        let chunk = ws.mlp.rows();
+        for e in 0..members {
+            let xe = &x[e * batch * inputs..(e + 1) * batch * inputs];
+            let me = &mut mean[e * batch * d..(e + 1) * batch * d];
+            let le = &mut logvar[e * batch * d..(e + 1) * batch * d];
+            for ((x_rows, m_rows), l_rows) in xe
+                .chunks(chunk * inputs)
+                .zip(me.chunks_mut(chunk * d))
+                .zip(le.chunks_mut(chunk * d))
+            {
+                let raw = &mut ws.raw[..2 * m_rows.len()];
+                self.mlp
+                    .predict_member_rows_with_workspace(e, x_rows, &mut ws.mlp, raw);
+                self.head
+                    .forward_member_into(self.mlp.params(), e, raw, m_rows, l_rows);
+            }
+        }
+        Ok(())
     }
 }
 

@@ -108,7 +108,7 @@ impl GaussianHead {
 
     fn rows_of(&self, raw_len: usize) -> Result<usize, NnError> {
         let per_row = 2 * self.dim * self.members;
-        if per_row == 0 || raw_len % per_row != 0 {
+        if per_row == 0 || !raw_len.is_multiple_of(per_row) {
             return Err(NnError::Shape {
                 what: "Gaussian head input",
                 expected: per_row,
@@ -135,26 +135,48 @@ impl GaussianHead {
                 got: mean.len(),
             });
         }
+        let per = batch * self.dim;
+        for e in 0..self.members {
+            let r = e * per..(e + 1) * per;
+            self.forward_member_into(
+                params,
+                e,
+                &raw[2 * r.start..2 * r.end],
+                &mut mean[r.clone()],
+                &mut logvar[r],
+            );
+        }
+        Ok(())
+    }
+
+    /// [`GaussianHead::forward_into`] for rows of member `member` only: `raw` `[rows][2D]`,
+    /// `mean` and `logvar` `[rows][D]` (lengths must agree).
+    pub fn forward_member_into<T: Scalar>(
+        &self,
+        params: &Params<T>,
+        member: usize,
+        raw: &[T],
+        mean: &mut [T],
+        logvar: &mut [T],
+    ) {
         let d2 = 2 * self.dim;
-        for (row, (raw_row, (m_row, l_row))) in raw
-            .chunks_exact(d2)
-            .zip(
-                mean.chunks_exact_mut(self.dim)
-                    .zip(logvar.chunks_exact_mut(self.dim)),
-            )
-            .enumerate()
-        {
-            let e = row / batch;
+        assert!(
+            raw.len() == 2 * mean.len() && mean.len() == logvar.len(),
+            "head member shapes"
+        );
+        for (raw_row, (m_row, l_row)) in raw.chunks_exact(d2).zip(
+            mean.chunks_exact_mut(self.dim)
+                .zip(logvar.chunks_exact_mut(self.dim)),
+        ) {
             for d in 0..self.dim {
                 m_row[d] = match self.squash {
                     MeanSquash::Identity => raw_row[d],
                     MeanSquash::Tanh => raw_row[d].tanh(),
                 };
-                let (hi, lo) = self.bounds_at(params, e, d);
+                let (hi, lo) = self.bounds_at(params, member, d);
                 l_row[d] = T::soft_bound_logvar(raw_row[self.dim + d], hi, lo);
             }
         }
-        Ok(())
     }
 
     /// Back-propagates ∂L/∂mean and ∂L/∂logvar (`[E][B][D]`) to ∂L/∂raw (written into `draw`,

@@ -49,7 +49,7 @@ pub fn gaussian_nll_with_grad<T: Scalar>(
         .all(|&l| l == n),
         "nll shapes"
     );
-    assert!(members > 0 && n % members == 0, "nll members");
+    assert!(members > 0 && n.is_multiple_of(members), "nll members");
     let per = n / members;
     let inv_n = T::from_f64(1.0 / per.max(1) as f64);
     let two = T::from_f64(2.0);
@@ -117,7 +117,7 @@ pub fn w2_squared_with_grad<T: Scalar>(
         .all(|&l| l == n),
         "w2 shapes"
     );
-    assert!(dim > 0 && n % dim == 0, "w2 dim");
+    assert!(dim > 0 && n.is_multiple_of(dim), "w2 dim");
     let rows = n / dim;
     let half = T::from_f64(0.5);
     for (s, lv) in std_a.iter_mut().zip(a.logvar) {

@@ -196,7 +196,9 @@ impl<T: Scalar> Mlp<T> {
         MlpWorkspace::new(self, capacity)
     }
 
-    /// An inference workspace for batches of up to `capacity` rows per member.
+    /// An inference workspace for batches of up to `capacity` rows per member; inference works
+    /// in chunks of [`PREDICT_CHUNK_ROWS`], so the buffers hold `min(capacity, chunk)` rows and
+    /// larger batches work too (they are only split).
     pub fn predict_workspace(&self, capacity: usize) -> PredictWorkspace<T> {
         PredictWorkspace::new(self, capacity)
     }
@@ -206,7 +208,7 @@ impl<T: Scalar> Mlp<T> {
             .spec
             .input_layout
             .input_len(self.spec.members, 1, self.spec.inputs);
-        if x.len() % per_row != 0 {
+        if !x.len().is_multiple_of(per_row) {
             return Err(NnError::Shape {
                 what: "input batch",
                 expected: per_row,
@@ -319,16 +321,17 @@ impl<T: Scalar> Mlp<T> {
     }
 
     /// Inference: writes the outputs of `x` into `out` (`[E][B][out]`) without keeping
-    /// intermediates.
+    /// intermediates. Works through each member's rows in chunks of [`PREDICT_CHUNK_ROWS`] so
+    /// that activations stay in cache; any batch size.
     pub fn predict_with_workspace(
         &self,
         x: &[T],
         ws: &mut PredictWorkspace<T>,
         out: &mut [T],
     ) -> Result<(), NnError> {
-        let batch = self.check_batch(x, ws.capacity)?;
-        let members = self.spec.members;
-        let n_out = members * batch * self.spec.outputs;
+        let batch = self.check_batch(x, usize::MAX)?;
+        let (members, inp, outw) = (self.spec.members, self.spec.inputs, self.spec.outputs);
+        let n_out = members * batch * outw;
         if out.len() != n_out {
             return Err(NnError::Shape {
                 what: "prediction output",
@@ -336,35 +339,68 @@ impl<T: Scalar> Mlp<T> {
                 got: out.len(),
             });
         }
-        let last = self.layers.len() - 1;
-        for (l, layer) in self.layers.iter().enumerate() {
-            let n = members * batch * layer.outputs();
-            let (src, layout): (&[T], _) = if l == 0 {
-                (x, self.spec.input_layout)
-            } else {
-                (
-                    &ws.ping[..members * batch * layer.inputs()],
-                    InputLayout::PerMember,
-                )
+        for e in 0..members {
+            let member_x = match self.spec.input_layout {
+                InputLayout::PerMember => &x[e * batch * inp..(e + 1) * batch * inp],
+                InputLayout::Shared => x,
             };
-            if l == last {
-                layer.forward(&*self.gemm, &self.params, src, layout, batch, out);
-            } else {
-                layer.forward(
-                    &*self.gemm,
-                    &self.params,
-                    src,
-                    layout,
-                    batch,
-                    &mut ws.pong[..n],
-                );
-                self.spec.activation.forward_in_place(&mut ws.pong[..n]);
-                std::mem::swap(&mut ws.ping, &mut ws.pong);
+            let member_out = &mut out[e * batch * outw..(e + 1) * batch * outw];
+            for (x_rows, out_rows) in member_x
+                .chunks(ws.rows * inp)
+                .zip(member_out.chunks_mut(ws.rows * outw))
+            {
+                self.predict_member_rows_with_workspace(e, x_rows, ws, out_rows);
             }
         }
         Ok(())
     }
+
+    /// Inference of member `member` on `x` (`[rows][in]`, at most [`PredictWorkspace::rows`]
+    /// rows) into `out` (`[rows][out]`).
+    ///
+    /// # Panics
+    /// If `x` has more rows than the workspace holds, or the shapes disagree.
+    pub fn predict_member_rows_with_workspace(
+        &self,
+        member: usize,
+        x: &[T],
+        ws: &mut PredictWorkspace<T>,
+        out: &mut [T],
+    ) {
+        let rows = x.len() / self.spec.inputs;
+        assert!(
+            rows <= ws.rows,
+            "{rows} rows exceed the workspace's {}",
+            ws.rows
+        );
+        let last = self.layers.len() - 1;
+        for (l, layer) in self.layers.iter().enumerate() {
+            let n = rows * layer.outputs();
+            if l == last {
+                let src = if l == 0 {
+                    x
+                } else {
+                    &ws.ping[..rows * layer.inputs()]
+                };
+                layer.forward_member(&*self.gemm, &self.params, member, src, out);
+            } else {
+                let src = if l == 0 {
+                    x
+                } else {
+                    &ws.ping[..rows * layer.inputs()]
+                };
+                layer.forward_member(&*self.gemm, &self.params, member, src, &mut ws.pong[..n]);
+                self.spec.activation.forward_in_place(&mut ws.pong[..n]);
+                std::mem::swap(&mut ws.ping, &mut ws.pong);
+            }
+        }
+    }
 }
+
+/// Rows per member that inference pushes through all layers at once: 512 rows × 200 floats
+/// × 2 buffers = 800 KB, inside the 2 MB L2 of this machine's cores (`lscpu`), while GEMMs of
+/// 512 rows still split over 2 threads.
+pub const PREDICT_CHUNK_ROWS: usize = 512;
 
 /// Buffers of one training pass, sized for `capacity` rows per member.
 #[derive(Clone, Debug)]
@@ -434,26 +470,28 @@ impl<T: Scalar> MlpWorkspace<T> {
     }
 }
 
-/// Two ping-pong buffers for inference, sized for `capacity` rows per member.
+/// Two ping-pong buffers for inference of up to [`PREDICT_CHUNK_ROWS`] rows of one member.
 #[derive(Clone, Debug)]
 pub struct PredictWorkspace<T> {
-    capacity: usize,
+    rows: usize,
     ping: Vec<T>,
     pong: Vec<T>,
 }
 
 impl<T: Scalar> PredictWorkspace<T> {
     fn new(mlp: &Mlp<T>, capacity: usize) -> Self {
+        let rows = capacity.clamp(1, PREDICT_CHUNK_ROWS);
         let widest = mlp.spec.hidden.iter().copied().max().unwrap_or(0);
-        let n = mlp.spec.members * capacity * widest;
         Self {
-            capacity,
-            ping: vec![T::ZERO; n],
-            pong: vec![T::ZERO; n],
+            rows,
+            ping: vec![T::ZERO; rows * widest],
+            pong: vec![T::ZERO; rows * widest],
         }
     }
-    pub fn capacity(&self) -> usize {
-        self.capacity
+
+    /// Rows of one member pushed through all layers at once.
+    pub fn rows(&self) -> usize {
+        self.rows
     }
 }
 

@@ -23,6 +23,7 @@ pub mod params;
 pub mod scalar;
 pub mod standardize;
 pub mod tanh_gaussian;
+pub mod vmath;
 
 #[cfg(test)]
 mod gradcheck;

@@ -53,6 +53,24 @@ pub trait Scalar:
     fn silu(self) -> Self {
         self * self.sigmoid()
     }
+    /// SiLU over a slice, keeping `σ(x)` in `aux` for backward (a vectorised kernel for `f32`,
+    /// see [`super::vmath`]).
+    fn silu_train_slice(values: &mut [Self], aux: &mut [Self]) {
+        for (v, s) in values.iter_mut().zip(aux.iter_mut()) {
+            *s = v.sigmoid();
+            *v *= *s;
+        }
+    }
+    /// SiLU over a slice (inference).
+    fn silu_slice(values: &mut [Self]) {
+        values.iter_mut().for_each(|v| *v = v.silu());
+    }
+    /// SiLU backward over a slice: `g ← g·(σ + h·(1 − σ))`.
+    fn silu_backward_slice(grad: &mut [Self], outputs: &[Self], aux: &[Self]) {
+        for ((g, h), s) in grad.iter_mut().zip(outputs).zip(aux) {
+            *g *= *s + *h * (Self::ONE - *s);
+        }
+    }
     /// Softplus `ln(1 + eˣ)`, the core's definition.
     fn softplus(self) -> Self;
     /// `ln(1 − tanh²(u))` in the overflow-free form, the core's definition (the tanh squash
@@ -137,6 +155,15 @@ impl Scalar for f32 {
     #[inline]
     fn silu(self) -> Self {
         core_act::silu(self)
+    }
+    fn silu_train_slice(values: &mut [Self], aux: &mut [Self]) {
+        super::vmath::silu_train_in_place_f32(values, aux);
+    }
+    fn silu_slice(values: &mut [Self]) {
+        super::vmath::silu_in_place_f32(values);
+    }
+    fn silu_backward_slice(grad: &mut [Self], outputs: &[Self], aux: &[Self]) {
+        super::vmath::silu_backward_in_place_f32(grad, outputs, aux);
     }
     #[inline]
     fn softplus(self) -> Self {

@@ -37,7 +37,7 @@ impl<T: Scalar> Standardizer<T> {
     /// Refits mean and σ on `rows` (`[N][dim]`), accumulating in f64. Allocation-free.
     pub fn fit(&mut self, rows: &[T]) -> Result<(), NnError> {
         let dim = self.dim();
-        if dim == 0 || rows.is_empty() || rows.len() % dim != 0 {
+        if dim == 0 || rows.is_empty() || !rows.len().is_multiple_of(dim) {
             return Err(NnError::Shape {
                 what: "standardiser rows",
                 expected: dim,
@@ -59,7 +59,7 @@ impl<T: Scalar> Standardizer<T> {
     /// Writes the standardised `rows` into `out` (same shape).
     pub fn apply_into(&self, rows: &[T], out: &mut [T]) -> Result<(), NnError> {
         let dim = self.dim();
-        if rows.len() % dim != 0 || out.len() != rows.len() {
+        if !rows.len().is_multiple_of(dim) || out.len() != rows.len() {
             return Err(NnError::Shape {
                 what: "standardiser input",
                 expected: rows.len(),

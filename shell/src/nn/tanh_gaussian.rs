@@ -56,7 +56,7 @@ impl<T: Scalar> TanhGaussianWorkspace<T> {
 }
 
 fn rows_of(raw_len: usize, dim: usize) -> Result<usize, NnError> {
-    if dim == 0 || raw_len % (2 * dim) != 0 {
+    if dim == 0 || !raw_len.is_multiple_of(2 * dim) {
         return Err(NnError::Shape {
             what: "tanh-Gaussian input",
             expected: 2 * dim,
