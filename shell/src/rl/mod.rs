@@ -1,2 +1,21 @@
 //! Reinforcement-learning algorithms over the environments and the NN engine: the replay buffer,
 //! SAC, and (later) the model-based loop shared by MBPO, BMPO, USB-PO and DEMBPO.
+//!
+//! - [`replay`]: FIFO pools `D_env` / `D_model` (f32) and mixed-batch sampling at a real ratio.
+//! - [`sac`]: the SAC agent — networks, optimisers, temperature, one update on a given batch.
+//! - [`config`]: the run configuration (defaults ← TOML file ← `key=value` overrides).
+//! - [`run_dir`]: the run folder (`config.toml`, CSV logs).
+//! - [`train`]: the interaction loop, evaluation and the [`train::Learner`] hook that the
+//!   algorithms implement.
+
+pub mod config;
+pub mod replay;
+pub mod run_dir;
+pub mod sac;
+pub mod train;
+
+pub use config::{Algo, LoopConfig, TrainConfig};
+pub use replay::{Batch, Pool, ReplayBuffer, Transition, TransitionDims};
+pub use run_dir::{Cell, CsvLog, RunDir};
+pub use sac::{ActMode, Sac, SacConfig, UpdateStats};
+pub use train::{Learner, Metrics, Summary, TrainError};

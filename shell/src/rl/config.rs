@@ -1,0 +1,340 @@
+//! The configuration of a training run, resolved in layers: built-in defaults, then a TOML file
+//! (`--config FILE`), then `key=value` overrides (`--set train.init_steps=1000`; dotted keys
+//! name tables). Every struct denies unknown fields, so a misspelt key is an error rather than a
+//! silently ignored setting. The resolved configuration is what a run folder's `config.toml`
+//! holds, and feeding that file back with `--config` reproduces the run.
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::sac::SacConfig;
+
+/// The algorithm a run trains. The model-based variants (DESIGN §1.6) join this list.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// Uniform random actions: the floor every learning curve starts from.
+    Random,
+    /// Soft Actor-Critic, model-free (Haarnoja et al. 2018).
+    Sac,
+}
+
+impl Algo {
+    pub const ALL: [Algo; 2] = [Algo::Random, Algo::Sac];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Random => "random",
+            Algo::Sac => "sac",
+        }
+    }
+}
+
+impl std::str::FromStr for Algo {
+    type Err = ConfigError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| ConfigError::UnknownAlgo(s.to_string()))
+    }
+}
+
+/// Settings of the interaction loop, shared by every algorithm (`[train]` in TOML).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopConfig {
+    /// Env steps taken with uniform random actions before the policy acts and updates start.
+    /// 5000: CleanRL `sac_continuous_action.py` (`learning_starts = 5e3`) and MBPO's
+    /// `init_exploration_steps` (Janner et al. 2019, `mbpo/static/*`, DESIGN §1.1); SB3's default
+    /// is 100, its MuJoCo zoo presets use 10 000.
+    pub init_steps: u64,
+    /// Gradient updates per env step (SAC paper, Table 1: 1; MBPO's `G` is 10–40).
+    pub updates_per_step: usize,
+    /// Env steps between evaluations of the deterministic policy (and one at the last step).
+    pub eval_interval: u64,
+    /// Episodes per evaluation (SB3 `evaluate_policy`'s default `n_eval_episodes = 10`).
+    pub eval_episodes: usize,
+    /// Capacity of the real replay pool `D_env` (SAC paper, Table 1: 10⁶; SB3 `buffer_size`).
+    /// The pool is allocated at `min(buffer_size, steps)`: it never holds more than that.
+    pub buffer_size: usize,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        Self {
+            init_steps: 5_000,
+            updates_per_step: 1,
+            eval_interval: 5_000,
+            eval_episodes: 10,
+            buffer_size: 1_000_000,
+        }
+    }
+}
+
+/// Default GEMM threads: the project's machine has 2 cores (DESIGN §3).
+pub const DEFAULT_THREADS: usize = crate::nn::gemm::DEFAULT_THREADS;
+
+fn default_threads() -> usize {
+    DEFAULT_THREADS
+}
+
+/// Everything a run needs, as written into its folder's `config.toml`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub algo: Algo,
+    /// Gymnasium id, e.g. `Hopper-v5`.
+    pub env: String,
+    /// Env steps of training.
+    pub steps: u64,
+    /// Seeds every random stream of the run (environment resets, networks, noise, batches).
+    pub seed: u64,
+    /// GEMM threads (results are deterministic for a given count).
+    #[serde(default = "default_threads")]
+    pub threads: usize,
+    /// The dembpo version that wrote the file (informational; overwritten on resolution).
+    #[serde(default)]
+    pub dembpo_version: String,
+    #[serde(default)]
+    pub train: LoopConfig,
+    #[serde(default)]
+    pub sac: SacConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            algo: Algo::Sac,
+            env: "InvertedPendulum-v5".to_string(),
+            steps: 100_000,
+            seed: 0,
+            threads: DEFAULT_THREADS,
+            dembpo_version: env!("CARGO_PKG_VERSION").to_string(),
+            train: LoopConfig::default(),
+            sac: SacConfig::default(),
+        }
+    }
+}
+
+/// What can be wrong with a configuration.
+#[derive(Debug, Error, PartialEq)]
+#[non_exhaustive]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {reason}")]
+    Read { path: String, reason: String },
+    #[error("{0}")]
+    Parse(String),
+    #[error("--set {0}: expected key=value, e.g. train.init_steps=1000")]
+    SetSyntax(String),
+    #[error("--set {key}: '{part}' is a value, not a table")]
+    SetPath { key: String, part: String },
+    #[error("unknown algorithm '{0}'; valid: random, sac")]
+    UnknownAlgo(String),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// Builds a configuration from the defaults, an optional TOML document and `key=value`
+/// overrides, in that order, and checks it.
+pub fn resolve(file: Option<&str>, sets: &[String]) -> Result<TrainConfig, ConfigError> {
+    let mut table = toml::Table::try_from(TrainConfig::default())
+        .map_err(|e| ConfigError::Parse(e.to_string()))?;
+    if let Some(text) = file {
+        let doc: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| ConfigError::Parse(e.message().to_string()))?;
+        merge(&mut table, doc);
+    }
+    for set in sets {
+        apply_set(&mut table, set)?;
+    }
+    let mut config: TrainConfig = toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| ConfigError::Parse(e.message().to_string()))?;
+    config.dembpo_version = env!("CARGO_PKG_VERSION").to_string();
+    config.validate()?;
+    Ok(config)
+}
+
+/// Reads `path` and resolves it with `sets`.
+pub fn resolve_file(path: &std::path::Path, sets: &[String]) -> Result<TrainConfig, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    resolve(Some(&text), sets)
+}
+
+/// Deep-merges `over` into `base` (tables merge, everything else replaces).
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// `a.b.c=value`: the value is read as TOML (`1e-3`, `true`, `[256, 256]`, `"x"`), or as a
+/// bare string when it is not TOML (`env=Hopper-v5`).
+fn apply_set(table: &mut toml::Table, set: &str) -> Result<(), ConfigError> {
+    let (key, raw) = set
+        .split_once('=')
+        .ok_or_else(|| ConfigError::SetSyntax(set.to_string()))?;
+    let key = key.trim();
+    if key.is_empty() || key.split('.').any(str::is_empty) {
+        return Err(ConfigError::SetSyntax(set.to_string()));
+    }
+    let value = format!("v = {raw}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.trim().to_string()));
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let last = parts.pop().expect("non-empty key");
+    let mut at = table;
+    for part in parts {
+        let entry = at
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        at = match entry {
+            toml::Value::Table(t) => t,
+            _ => {
+                return Err(ConfigError::SetPath {
+                    key: key.to_string(),
+                    part: part.to_string(),
+                });
+            }
+        };
+    }
+    at.insert(last.to_string(), value);
+    Ok(())
+}
+
+impl TrainConfig {
+    /// Checks what serde cannot: ranges and consistency.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |m: &str| Err(ConfigError::Invalid(m.to_string()));
+        if self.steps == 0 {
+            return bad("steps must be at least 1");
+        }
+        if !(1..=4).contains(&self.threads) {
+            return bad("threads must be 1 to 4 (matrixmultiply's range)");
+        }
+        let t = &self.train;
+        if t.eval_interval == 0 {
+            return bad("train.eval_interval must be at least 1");
+        }
+        if t.buffer_size == 0 {
+            return bad("train.buffer_size must be at least 1");
+        }
+        let s = &self.sac;
+        if s.batch_size == 0 || s.target_update_interval == 0 {
+            return bad("sac.batch_size and sac.target_update_interval must be at least 1");
+        }
+        if s.hidden.is_empty() || s.hidden.contains(&0) {
+            return bad("sac.hidden must list positive widths, e.g. [256, 256]");
+        }
+        if !(0.0..=1.0).contains(&s.gamma) || !(0.0..=1.0).contains(&s.tau) {
+            return bad("sac.gamma and sac.tau must lie in [0, 1]");
+        }
+        if !(s.init_alpha > 0.0 && s.init_alpha.is_finite()) {
+            return bad("sac.init_alpha must be positive");
+        }
+        Ok(())
+    }
+
+    /// Fills in what depends on the environment (target entropy `−dim(A)` when unset), so the
+    /// written configuration is explicit.
+    pub fn resolve_for_env(&mut self, act_dim: usize) {
+        if self.sac.target_entropy.is_none() {
+            self.sac.target_entropy = Some(self.sac.resolved_target_entropy(act_dim));
+        }
+    }
+}
+
+/// MBPO's per-environment target entropies (DESIGN §1.1, from the MBPO configuration
+/// `mbpo/static` / `examples/config`): a preset for the model-based variants; plain SAC uses
+/// `−dim(A)`.
+pub fn mbpo_target_entropy(env: &str) -> Option<f64> {
+    match env {
+        "Hopper-v5" => Some(-1.0),
+        "Walker2d-v5" | "HalfCheetah-v5" => Some(-3.0),
+        "Ant-v5" => Some(-4.0),
+        "Humanoid-v5" => Some(-2.0),
+        "InvertedPendulum-v5" => Some(-0.05),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let c = resolve(None, &[]).unwrap();
+        assert_eq!(c, TrainConfig::default());
+        let text = toml::to_string(&c).unwrap();
+        assert_eq!(resolve(Some(&text), &[]).unwrap(), c);
+    }
+
+    #[test]
+    fn layers_apply_in_order() {
+        let file = "env = \"Hopper-v5\"\nsteps = 2000\n[train]\ninit_steps = 100\n";
+        let c = resolve(
+            Some(file),
+            &[
+                "train.init_steps=300".into(),
+                "sac.hidden=[64, 64]".into(),
+                "sac.actor_lr=1e-3".into(),
+                "sac.gamma=1".into(),
+                "algo=random".into(),
+            ],
+        )
+        .unwrap();
+        assert_eq!(
+            (c.env.as_str(), c.steps, c.train.init_steps),
+            ("Hopper-v5", 2000, 300)
+        );
+        assert_eq!((c.sac.hidden.clone(), c.sac.actor_lr), (vec![64, 64], 1e-3));
+        assert_eq!((c.sac.gamma, c.algo), (1.0, Algo::Random));
+        // untouched settings keep their defaults
+        assert_eq!(c.train.eval_episodes, 10);
+    }
+
+    #[test]
+    fn mistakes_are_reported() {
+        let err = |sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            resolve(None, &sets).unwrap_err()
+        };
+        assert!(
+            matches!(err(&["train.init_step=3"]), ConfigError::Parse(m) if m.contains("init_step"))
+        );
+        assert!(matches!(err(&["nokey"]), ConfigError::SetSyntax(_)));
+        assert!(matches!(err(&["steps.x=1"]), ConfigError::SetPath { .. }));
+        assert!(matches!(err(&["algo=ppo"]), ConfigError::Parse(_)));
+        assert!(matches!(err(&["steps=0"]), ConfigError::Invalid(_)));
+        assert!(matches!(
+            err(&["train.init_steps=-1"]),
+            ConfigError::Parse(_)
+        ));
+        assert_eq!("sac".parse::<Algo>(), Ok(Algo::Sac));
+    }
+
+    #[test]
+    fn target_entropy_is_written_explicitly() {
+        let mut c = resolve(None, &[]).unwrap();
+        c.resolve_for_env(3);
+        assert!(
+            toml::to_string(&c)
+                .unwrap()
+                .contains("target_entropy = -3.0")
+        );
+        assert_eq!(mbpo_target_entropy("Hopper-v5"), Some(-1.0));
+    }
+}

@@ -1,0 +1,496 @@
+//! Replay storage: FIFO pools of `(s, a, r, s', terminated)` transitions in f32, and the replay
+//! buffer that holds a real pool (`D_env`) beside an imagined one (`D_model`, DESIGN §1.1) and
+//! samples batches mixing them at a given real ratio.
+//!
+//! Actions are stored normalised to [−1, 1] (the learning stack's action space). `terminated` is
+//! stored as a 0/1 float mask: 1 only when the MDP ended; a time-limit truncation is stored as 0
+//! so the critic bootstraps through it (SB3's `handle_timeout_termination`).
+//!
+//! Sampling is uniform with replacement, as SB3's `ReplayBuffer.sample` and MBPO's
+//! `SimpleReplayPool.random_batch` do. Every draw goes through the core's `uniform_index`, so a
+//! seeded generator gives the same batches on every machine.
+
+use dembpo_core::random::uniform_index;
+use rand::RngCore;
+use thiserror::Error;
+
+/// What can go wrong when storing or sampling.
+#[derive(Debug, Error, PartialEq)]
+#[non_exhaustive]
+pub enum ReplayError {
+    #[error("{what} has {got} values, the pool stores {expected}")]
+    Shape {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error("cannot sample from an empty pool")]
+    Empty,
+    #[error("batch of {batch} exceeds its buffers' capacity of {capacity}")]
+    BatchTooLarge { batch: usize, capacity: usize },
+    #[error("real ratio {0} is outside [0, 1]")]
+    RealRatio(f64),
+}
+
+/// Dimensions of the stored transitions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TransitionDims {
+    pub obs: usize,
+    pub act: usize,
+}
+
+/// One transition, borrowed. `next_obs` is the true successor, also at the end of an episode.
+#[derive(Clone, Copy, Debug)]
+pub struct Transition<'a> {
+    pub obs: &'a [f32],
+    pub action: &'a [f32],
+    pub reward: f32,
+    pub next_obs: &'a [f32],
+    /// The MDP ended here (not a time-limit truncation).
+    pub terminated: bool,
+}
+
+/// A fixed-capacity FIFO ring of transitions, structure of arrays, allocated once.
+#[derive(Clone, Debug)]
+pub struct Pool {
+    dims: TransitionDims,
+    capacity: usize,
+    len: usize,
+    /// Where the next transition goes.
+    head: usize,
+    obs: Vec<f32>,
+    action: Vec<f32>,
+    reward: Vec<f32>,
+    next_obs: Vec<f32>,
+    terminated: Vec<f32>,
+}
+
+impl Pool {
+    /// A pool for up to `capacity` transitions; its memory is allocated here, once.
+    pub fn new(dims: TransitionDims, capacity: usize) -> Self {
+        Self {
+            dims,
+            capacity,
+            len: 0,
+            head: 0,
+            obs: vec![0.0; capacity * dims.obs],
+            action: vec![0.0; capacity * dims.act],
+            reward: vec![0.0; capacity],
+            next_obs: vec![0.0; capacity * dims.obs],
+            terminated: vec![0.0; capacity],
+        }
+    }
+
+    /// Bytes a pool of `capacity` transitions of `dims` occupies (DESIGN §1.1: a run prints its
+    /// pool size and refuses to start when it would not fit).
+    pub fn bytes_for(dims: TransitionDims, capacity: usize) -> usize {
+        capacity * (2 * dims.obs + dims.act + 2) * std::mem::size_of::<f32>()
+    }
+
+    pub fn dims(&self) -> TransitionDims {
+        self.dims
+    }
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Empties the pool (keeps its memory).
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.head = 0;
+    }
+
+    fn check(&self, what: &'static str, expected: usize, got: usize) -> Result<(), ReplayError> {
+        if expected == got {
+            Ok(())
+        } else {
+            Err(ReplayError::Shape {
+                what,
+                expected,
+                got,
+            })
+        }
+    }
+
+    /// Appends a transition, overwriting the oldest when full. A zero-capacity pool drops it.
+    pub fn push(&mut self, t: Transition<'_>) -> Result<(), ReplayError> {
+        let TransitionDims { obs: o, act: a } = self.dims;
+        self.check("observation", o, t.obs.len())?;
+        self.check("action", a, t.action.len())?;
+        self.check("next observation", o, t.next_obs.len())?;
+        if self.capacity == 0 {
+            return Ok(());
+        }
+        let i = self.head;
+        self.obs[i * o..(i + 1) * o].copy_from_slice(t.obs);
+        self.action[i * a..(i + 1) * a].copy_from_slice(t.action);
+        self.reward[i] = t.reward;
+        self.next_obs[i * o..(i + 1) * o].copy_from_slice(t.next_obs);
+        self.terminated[i] = if t.terminated { 1.0 } else { 0.0 };
+        self.head = (self.head + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+        Ok(())
+    }
+
+    /// Appends `rows` transitions given as row-major blocks (imagined rollouts arrive batched).
+    pub fn push_many(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: &[f32],
+        next_obs: &[f32],
+        terminated: &[bool],
+    ) -> Result<(), ReplayError> {
+        let rows = reward.len();
+        let TransitionDims { obs: o, act: a } = self.dims;
+        self.check("observations", rows * o, obs.len())?;
+        self.check("actions", rows * a, action.len())?;
+        self.check("next observations", rows * o, next_obs.len())?;
+        self.check("terminated flags", rows, terminated.len())?;
+        for r in 0..rows {
+            self.push(Transition {
+                obs: &obs[r * o..(r + 1) * o],
+                action: &action[r * a..(r + 1) * a],
+                reward: reward[r],
+                next_obs: &next_obs[r * o..(r + 1) * o],
+                terminated: terminated[r],
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Transition `i` in storage order (`0..len`; the ring's slots, not insertion order).
+    pub fn get(&self, i: usize) -> Transition<'_> {
+        assert!(i < self.len, "transition {i} of {}", self.len);
+        let TransitionDims { obs: o, act: a } = self.dims;
+        Transition {
+            obs: &self.obs[i * o..(i + 1) * o],
+            action: &self.action[i * a..(i + 1) * a],
+            reward: self.reward[i],
+            next_obs: &self.next_obs[i * o..(i + 1) * o],
+            terminated: self.terminated[i] != 0.0,
+        }
+    }
+
+    /// The stored observations `[len][obs]` in storage order (for fitting normalisers and
+    /// dynamics models on all of `D_env`); likewise the other fields.
+    pub fn observations(&self) -> &[f32] {
+        &self.obs[..self.len * self.dims.obs]
+    }
+    pub fn actions(&self) -> &[f32] {
+        &self.action[..self.len * self.dims.act]
+    }
+    pub fn rewards(&self) -> &[f32] {
+        &self.reward[..self.len]
+    }
+    pub fn next_observations(&self) -> &[f32] {
+        &self.next_obs[..self.len * self.dims.obs]
+    }
+    /// 1 where the MDP ended, 0 elsewhere.
+    pub fn terminated(&self) -> &[f32] {
+        &self.terminated[..self.len]
+    }
+
+    /// Copies `rows` uniformly drawn transitions (with replacement) into rows
+    /// `start..start + rows` of `batch`.
+    pub fn sample_into<R: RngCore + ?Sized>(
+        &self,
+        rng: &mut R,
+        rows: usize,
+        start: usize,
+        batch: &mut Batch,
+    ) -> Result<(), ReplayError> {
+        if rows == 0 {
+            return Ok(());
+        }
+        if self.len == 0 {
+            return Err(ReplayError::Empty);
+        }
+        if start + rows > batch.capacity {
+            return Err(ReplayError::BatchTooLarge {
+                batch: start + rows,
+                capacity: batch.capacity,
+            });
+        }
+        let TransitionDims { obs: o, act: a } = self.dims;
+        self.check("batch observation width", o, batch.dims.obs)?;
+        self.check("batch action width", a, batch.dims.act)?;
+        for r in start..start + rows {
+            let i = uniform_index(rng, self.len);
+            batch.obs[r * o..(r + 1) * o].copy_from_slice(&self.obs[i * o..(i + 1) * o]);
+            batch.action[r * a..(r + 1) * a].copy_from_slice(&self.action[i * a..(i + 1) * a]);
+            batch.reward[r] = self.reward[i];
+            batch.next_obs[r * o..(r + 1) * o].copy_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+            batch.terminated[r] = self.terminated[i];
+        }
+        Ok(())
+    }
+}
+
+/// A sampled batch, row-major, with buffers sized once for `capacity` rows.
+#[derive(Clone, Debug)]
+pub struct Batch {
+    dims: TransitionDims,
+    capacity: usize,
+    len: usize,
+    pub obs: Vec<f32>,
+    pub action: Vec<f32>,
+    pub reward: Vec<f32>,
+    pub next_obs: Vec<f32>,
+    /// 1 where the MDP ended (no bootstrap), 0 elsewhere, truncations included.
+    pub terminated: Vec<f32>,
+}
+
+impl Batch {
+    pub fn new(dims: TransitionDims, capacity: usize) -> Self {
+        Self {
+            dims,
+            capacity,
+            len: capacity,
+            obs: vec![0.0; capacity * dims.obs],
+            action: vec![0.0; capacity * dims.act],
+            reward: vec![0.0; capacity],
+            next_obs: vec![0.0; capacity * dims.obs],
+            terminated: vec![0.0; capacity],
+        }
+    }
+    pub fn dims(&self) -> TransitionDims {
+        self.dims
+    }
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+    /// Rows in use (the last sample's size).
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    pub fn set_len(&mut self, len: usize) {
+        assert!(len <= self.capacity, "batch of {len} > {}", self.capacity);
+        self.len = len;
+    }
+    pub fn observations(&self) -> &[f32] {
+        &self.obs[..self.len * self.dims.obs]
+    }
+    pub fn actions(&self) -> &[f32] {
+        &self.action[..self.len * self.dims.act]
+    }
+    pub fn rewards(&self) -> &[f32] {
+        &self.reward[..self.len]
+    }
+    pub fn next_observations(&self) -> &[f32] {
+        &self.next_obs[..self.len * self.dims.obs]
+    }
+    pub fn terminated(&self) -> &[f32] {
+        &self.terminated[..self.len]
+    }
+}
+
+/// `D_env` and `D_model` side by side.
+#[derive(Clone, Debug)]
+pub struct ReplayBuffer {
+    real: Pool,
+    model: Pool,
+}
+
+impl ReplayBuffer {
+    /// A buffer with room for `real_capacity` real and `model_capacity` imagined transitions
+    /// (0 for model-free SAC).
+    pub fn new(dims: TransitionDims, real_capacity: usize, model_capacity: usize) -> Self {
+        Self {
+            real: Pool::new(dims, real_capacity),
+            model: Pool::new(dims, model_capacity),
+        }
+    }
+    pub fn dims(&self) -> TransitionDims {
+        self.real.dims
+    }
+    /// `D_env`.
+    pub fn real(&self) -> &Pool {
+        &self.real
+    }
+    pub fn real_mut(&mut self) -> &mut Pool {
+        &mut self.real
+    }
+    /// `D_model`.
+    pub fn model(&self) -> &Pool {
+        &self.model
+    }
+    pub fn model_mut(&mut self) -> &mut Pool {
+        &mut self.model
+    }
+
+    /// Real rows of a batch of `batch` at `real_ratio`: `⌊batch · real_ratio⌋`, as MBPO's
+    /// `env_batch_size = int(batch_size * real_ratio)` (mbpo/algorithms/mbpo.py, `_train_policy`);
+    /// all rows are real while `D_model` is empty.
+    pub fn real_rows(&self, batch: usize, real_ratio: f64) -> usize {
+        if self.model.is_empty() {
+            batch
+        } else {
+            ((batch as f64 * real_ratio) as usize).min(batch)
+        }
+    }
+
+    /// Fills `out` with `rows` transitions: [`Self::real_rows`] from `D_env` first, the rest
+    /// from `D_model`. `real_ratio = 1` is model-free SAC.
+    pub fn sample_mixed_into<R: RngCore + ?Sized>(
+        &self,
+        rng: &mut R,
+        rows: usize,
+        real_ratio: f64,
+        out: &mut Batch,
+    ) -> Result<(), ReplayError> {
+        if !(0.0..=1.0).contains(&real_ratio) {
+            return Err(ReplayError::RealRatio(real_ratio));
+        }
+        if rows > out.capacity {
+            return Err(ReplayError::BatchTooLarge {
+                batch: rows,
+                capacity: out.capacity,
+            });
+        }
+        let n_real = self.real_rows(rows, real_ratio);
+        self.real.sample_into(rng, n_real, 0, out)?;
+        self.model.sample_into(rng, rows - n_real, n_real, out)?;
+        out.set_len(rows);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    const DIMS: TransitionDims = TransitionDims { obs: 2, act: 1 };
+
+    fn push(pool: &mut Pool, k: f32, terminated: bool) {
+        pool.push(Transition {
+            obs: &[k, -k],
+            action: &[k / 10.0],
+            reward: k,
+            next_obs: &[k + 1.0, -k - 1.0],
+            terminated,
+        })
+        .unwrap();
+    }
+
+    #[test]
+    fn the_ring_keeps_the_newest_transitions() {
+        let mut pool = Pool::new(DIMS, 3);
+        for k in 0..5 {
+            push(&mut pool, k as f32, k == 4);
+        }
+        assert_eq!(pool.len(), 3);
+        let mut rewards = pool.rewards().to_vec();
+        rewards.sort_by(f32::total_cmp);
+        assert_eq!(rewards, vec![2.0, 3.0, 4.0]);
+        // slot 1 holds transition 4, the terminal one
+        let t = pool.get(1);
+        assert_eq!(
+            (t.obs, t.next_obs, t.terminated),
+            (&[4.0, -4.0][..], &[5.0, -5.0][..], true)
+        );
+        assert!(!pool.get(0).terminated);
+        assert_eq!(Pool::bytes_for(DIMS, 10), 10 * 7 * 4);
+    }
+
+    #[test]
+    fn shapes_are_checked_and_zero_capacity_drops() {
+        let mut pool = Pool::new(DIMS, 0);
+        push(&mut pool, 1.0, false);
+        assert!(pool.is_empty());
+        let err = pool
+            .push(Transition {
+                obs: &[0.0],
+                action: &[0.0],
+                reward: 0.0,
+                next_obs: &[0.0, 0.0],
+                terminated: false,
+            })
+            .unwrap_err();
+        assert!(matches!(
+            err,
+            ReplayError::Shape {
+                what: "observation",
+                ..
+            }
+        ));
+        let mut batch = Batch::new(DIMS, 4);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+        assert_eq!(
+            pool.sample_into(&mut rng, 1, 0, &mut batch),
+            Err(ReplayError::Empty)
+        );
+    }
+
+    #[test]
+    fn mixed_batches_take_the_real_share_first() {
+        let mut buf = ReplayBuffer::new(DIMS, 100, 100);
+        for k in 0..50 {
+            push(buf.real_mut(), k as f32, false);
+        }
+        let mut batch = Batch::new(DIMS, 256);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        // no imagined data yet: every row is real
+        buf.sample_mixed_into(&mut rng, 256, 0.05, &mut batch)
+            .unwrap();
+        assert!(batch.rewards().iter().all(|r| (0.0..50.0).contains(r)));
+        for k in 0..20 {
+            push(buf.model_mut(), 1000.0 + k as f32, true);
+        }
+        buf.sample_mixed_into(&mut rng, 256, 0.05, &mut batch)
+            .unwrap();
+        // ⌊256 · 0.05⌋ = 12 real rows, as MBPO
+        assert_eq!(buf.real_rows(256, 0.05), 12);
+        let real = batch.rewards().iter().filter(|r| **r < 1000.0).count();
+        assert_eq!(real, 12);
+        assert!(batch.rewards()[..12].iter().all(|r| *r < 1000.0));
+        assert!(batch.terminated()[12..].iter().all(|d| *d == 1.0));
+        // each sampled row is a consistent transition
+        for r in 0..256 {
+            let o = &batch.observations()[2 * r..2 * r + 2];
+            assert_eq!(o[0], -o[1]);
+            assert_eq!(batch.rewards()[r], o[0]);
+            assert_eq!(batch.next_observations()[2 * r], o[0] + 1.0);
+        }
+        assert_eq!(
+            buf.sample_mixed_into(&mut rng, 8, 1.5, &mut batch),
+            Err(ReplayError::RealRatio(1.5))
+        );
+    }
+
+    #[test]
+    fn sampling_is_uniform_and_seeded() {
+        let mut pool = Pool::new(DIMS, 10);
+        for k in 0..10 {
+            push(&mut pool, k as f32, false);
+        }
+        let mut batch = Batch::new(DIMS, 10_000);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
+        pool.sample_into(&mut rng, 10_000, 0, &mut batch).unwrap();
+        let mut counts = [0usize; 10];
+        for r in batch.rewards() {
+            counts[*r as usize] += 1;
+        }
+        assert!(counts.iter().all(|c| (850..1150).contains(c)), "{counts:?}");
+        let mut again = Batch::new(DIMS, 10_000);
+        pool.sample_into(
+            &mut Xoshiro256PlusPlus::seed_from_u64(9),
+            10_000,
+            0,
+            &mut again,
+        )
+        .unwrap();
+        assert_eq!(batch.reward, again.reward);
+    }
+}

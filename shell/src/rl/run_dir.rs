@@ -1,0 +1,212 @@
+//! A run folder: the resolved configuration (`config.toml`) and the CSV logs (`progress.csv`,
+//! `eval.csv`, and whatever an algorithm adds), so a run can be reproduced and plotted from its
+//! folder alone (DESIGN §4).
+//!
+//! CSV files have a fixed header of namespaced metric names. Cells are integers, floats in
+//! Rust's shortest round-trip form (deterministic: same values, same bytes), or empty where a
+//! metric has no value in that row. Rows are flushed as they are written, so a long run can be
+//! watched.
+
+use std::fs;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum RunDirError {
+    /// The folder already holds something: runs never overwrite each other.
+    #[error("run folder {0} already exists and is not empty; choose another --out or remove it")]
+    NotEmpty(PathBuf),
+    #[error("{what} {path}: {source}")]
+    Io {
+        what: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("cannot serialise the configuration: {0}")]
+    Config(String),
+    #[error("{file}: row has {got} cells, the header has {expected}")]
+    Row {
+        file: PathBuf,
+        expected: usize,
+        got: usize,
+    },
+}
+
+fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError {
+    let path = path.to_path_buf();
+    move |source| RunDirError::Io { what, path, source }
+}
+
+/// A created, initially empty run folder.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    path: PathBuf,
+}
+
+impl RunDir {
+    /// Creates `path` (and its parents), refusing a folder that exists and is not empty.
+    pub fn create(path: &Path) -> Result<Self, RunDirError> {
+        if path.exists() {
+            let mut entries = fs::read_dir(path).map_err(io("cannot read", path))?;
+            if entries.next().is_some() {
+                return Err(RunDirError::NotEmpty(path.to_path_buf()));
+            }
+        }
+        fs::create_dir_all(path).map_err(io("cannot create run folder", path))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes `config` as TOML into `config.toml`.
+    pub fn write_config<C: Serialize>(&self, config: &C) -> Result<(), RunDirError> {
+        let text = toml::to_string(config).map_err(|e| RunDirError::Config(e.to_string()))?;
+        let path = self.path.join("config.toml");
+        fs::write(&path, text).map_err(io("cannot write", &path))
+    }
+
+    /// Creates `name` with the given header.
+    pub fn csv(&self, name: &str, columns: &[&str]) -> Result<CsvLog, RunDirError> {
+        CsvLog::create(&self.path.join(name), columns)
+    }
+}
+
+/// One CSV cell.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Cell {
+    Int(u64),
+    Float(f64),
+    Empty,
+}
+
+impl From<u64> for Cell {
+    fn from(v: u64) -> Self {
+        Cell::Int(v)
+    }
+}
+impl From<f64> for Cell {
+    fn from(v: f64) -> Self {
+        Cell::Float(v)
+    }
+}
+impl From<Option<f64>> for Cell {
+    fn from(v: Option<f64>) -> Self {
+        v.map_or(Cell::Empty, Cell::Float)
+    }
+}
+impl From<bool> for Cell {
+    fn from(v: bool) -> Self {
+        Cell::Int(u64::from(v))
+    }
+}
+
+/// A CSV file with a fixed header.
+#[derive(Debug)]
+pub struct CsvLog {
+    path: PathBuf,
+    columns: Vec<String>,
+    out: BufWriter<fs::File>,
+    line: String,
+}
+
+impl CsvLog {
+    pub fn create(path: &Path, columns: &[&str]) -> Result<Self, RunDirError> {
+        let file = fs::File::create(path).map_err(io("cannot create", path))?;
+        let mut log = Self {
+            path: path.to_path_buf(),
+            columns: columns.iter().map(|c| c.to_string()).collect(),
+            out: BufWriter::new(file),
+            line: String::new(),
+        };
+        let header = columns.join(",");
+        writeln!(log.out, "{header}")
+            .and_then(|()| log.out.flush())
+            .map_err(io("cannot write", path))?;
+        Ok(log)
+    }
+
+    pub fn columns(&self) -> &[String] {
+        &self.columns
+    }
+
+    /// Writes one row (one cell per column) and flushes it.
+    pub fn write_row(&mut self, cells: &[Cell]) -> Result<(), RunDirError> {
+        use std::fmt::Write as _;
+        if cells.len() != self.columns.len() {
+            return Err(RunDirError::Row {
+                file: self.path.clone(),
+                expected: self.columns.len(),
+                got: cells.len(),
+            });
+        }
+        self.line.clear();
+        for (i, cell) in cells.iter().enumerate() {
+            if i > 0 {
+                self.line.push(',');
+            }
+            // writing into a String cannot fail
+            let _ = match cell {
+                Cell::Int(v) => write!(self.line, "{v}"),
+                Cell::Float(v) => write!(self.line, "{v}"),
+                Cell::Empty => Ok(()),
+            };
+        }
+        self.line.push('\n');
+        self.out
+            .write_all(self.line.as_bytes())
+            .and_then(|()| self.out.flush())
+            .map_err(io("cannot write", &self.path))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("dembpo-rundir-{}-{name}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        dir
+    }
+
+    #[test]
+    fn writes_config_and_csv_and_refuses_a_used_folder() {
+        let dir = tmp("basic");
+        let run = RunDir::create(&dir).unwrap();
+        #[derive(Serialize)]
+        struct C {
+            seed: u64,
+        }
+        run.write_config(&C { seed: 7 }).unwrap();
+        let mut log = run.csv("progress.csv", &["step", "a/b", "c"]).unwrap();
+        log.write_row(&[3u64.into(), 0.1f64.into(), Cell::Empty])
+            .unwrap();
+        log.write_row(&[4u64.into(), Some(-2.5).into(), true.into()])
+            .unwrap();
+        assert!(log.write_row(&[Cell::Empty]).is_err());
+        let text = fs::read_to_string(dir.join("progress.csv")).unwrap();
+        assert_eq!(text, "step,a/b,c\n3,0.1,\n4,-2.5,1\n");
+        assert_eq!(
+            fs::read_to_string(dir.join("config.toml")).unwrap(),
+            "seed = 7\n"
+        );
+        assert!(matches!(
+            RunDir::create(&dir),
+            Err(RunDirError::NotEmpty(_))
+        ));
+        // an existing empty folder is fine
+        let empty = tmp("empty");
+        fs::create_dir_all(&empty).unwrap();
+        RunDir::create(&empty).unwrap();
+        let _ = fs::remove_dir_all(&dir);
+        let _ = fs::remove_dir_all(&empty);
+    }
+}

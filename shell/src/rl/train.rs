@@ -1,0 +1,581 @@
+//! The interaction loop every algorithm shares: act in the environment, store the transition,
+//! let the learner update, log episodes and evaluate the deterministic policy periodically.
+//!
+//! What differs between algorithms sits behind [`Learner`]: its action, what it does after each
+//! stored transition (SAC: `updates_per_step` updates; the model-based loop: model training,
+//! rollouts into `D_model`, then updates on mixed batches) and the metrics it reports.
+//!
+//! Per env step (the easy-to-miss details are marked "NOTE", CleanRL style):
+//! 1. the first `init_steps` steps act uniformly at random in [−1, 1]ᴬ, then the learner acts;
+//! 2. the normalised action is rescaled to the environment's box for stepping;
+//! 3. the transition stores the *true* next observation, also when the episode ends, and
+//!    `terminated` only (a time-limit truncation bootstraps);
+//! 4. on `terminated || truncated` the episode is logged and the environment reset — the reset
+//!    observation becomes the next step's `obs`, never a transition's `next_obs`;
+//! 5. the learner's hook runs; every `eval_interval` steps (and at the last) an evaluation runs.
+//!
+//! Determinism: every random stream derives from the run seed ([`rng_stream`]), the GEMM's
+//! threads split output blocks only (no reduction order depends on the thread count), and the
+//! CSV files hold no wall-clock values. Same seed, configuration and machine ⇒ same bytes.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use dembpo_core::random::uniform01;
+use indicatif::ProgressBar;
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use thiserror::Error;
+
+use crate::env::{Env, EnvError, EnvSpec, make_env};
+use crate::nn::{Gemm, MatrixMultiply, NnError};
+
+use super::config::{Algo, ConfigError, TrainConfig};
+use super::replay::{Batch, Pool, ReplayBuffer, ReplayError, Transition, TransitionDims};
+use super::run_dir::{Cell, CsvLog, RunDir, RunDirError};
+use super::sac::{ActMode, Sac};
+
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum TrainError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(transparent)]
+    Nn(#[from] NnError),
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    #[error(transparent)]
+    RunDir(#[from] RunDirError),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+}
+
+/// Episode seeds of evaluation: episode `i` of every evaluation resets the evaluation
+/// environment with `seed + EVAL_SEED_OFFSET + i`, so all evaluations start from the same
+/// states and never share the training environment's stream.
+pub const EVAL_SEED_OFFSET: u64 = 1_000_000;
+
+/// Independent random streams of one run, by purpose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Stream {
+    /// Network initialisation.
+    Init = 0,
+    /// Policy noise: exploration and the updates' reparameterised samples.
+    Policy = 1,
+    /// Replay sampling.
+    Replay = 2,
+    /// The uniform actions of the first `init_steps` steps.
+    Explore = 3,
+    /// Free for the model-based loop (model init, bootstrap orders, rollouts).
+    Model = 4,
+    Rollout = 5,
+}
+
+/// The generator of `stream` for run `seed`: xoshiro256++ seeded from the run seed, advanced by
+/// `stream` jumps of 2¹²⁸ steps (Blackman & Vigna's `jump`), so streams never overlap.
+pub fn rng_stream(seed: u64, stream: Stream) -> Xoshiro256PlusPlus {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    for _ in 0..stream as u32 {
+        rng.jump();
+    }
+    rng
+}
+
+/// Running means of named metrics between two log rows.
+#[derive(Clone, Debug)]
+pub struct Metrics {
+    names: Vec<&'static str>,
+    sums: Vec<f64>,
+    counts: Vec<u64>,
+}
+
+impl Metrics {
+    pub fn new(names: &[&'static str]) -> Self {
+        Self {
+            names: names.to_vec(),
+            sums: vec![0.0; names.len()],
+            counts: vec![0; names.len()],
+        }
+    }
+    pub fn names(&self) -> &[&'static str] {
+        &self.names
+    }
+    /// Adds one value of `name` (a name not in the list is a programming error).
+    pub fn add(&mut self, name: &str, value: f64) {
+        match self.names.iter().position(|n| *n == name) {
+            Some(i) => {
+                self.sums[i] += value;
+                self.counts[i] += 1;
+            }
+            None => debug_assert!(false, "metric {name} was not declared"),
+        }
+    }
+    pub fn add_all(&mut self, pairs: &[(&'static str, f64)]) {
+        for (n, v) in pairs {
+            self.add(n, *v);
+        }
+    }
+    /// Appends each metric's mean since the last call (empty if it had no value) and resets.
+    pub fn drain_means_into(&mut self, cells: &mut Vec<Cell>) {
+        for (s, c) in self.sums.iter_mut().zip(&mut self.counts) {
+            cells.push(if *c == 0 {
+                Cell::Empty
+            } else {
+                Cell::Float(*s / *c as f64)
+            });
+            *s = 0.0;
+            *c = 0;
+        }
+    }
+}
+
+/// The algorithm-specific part of the loop.
+pub trait Learner {
+    /// Columns this learner adds to `progress.csv` (each row holds their means since the
+    /// previous row).
+    fn metric_names(&self) -> Vec<&'static str>;
+    /// Capacity of the imagined pool `D_model` (0 for model-free learners).
+    fn model_pool_capacity(&self) -> usize {
+        0
+    }
+    /// The training (exploration) action in [−1, 1]ᴬ, once the random steps are over.
+    fn explore_into(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), TrainError>;
+    /// The evaluation action in [−1, 1]ᴬ (deterministic).
+    fn exploit_into(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), TrainError>;
+    /// Runs after env step `step` (1-based) stored its transition in `replay`.
+    fn after_step(
+        &mut self,
+        step: u64,
+        replay: &mut ReplayBuffer,
+        metrics: &mut Metrics,
+    ) -> Result<(), TrainError>;
+}
+
+/// Uniform random actions all along.
+#[derive(Debug)]
+pub struct RandomLearner {
+    rng: Xoshiro256PlusPlus,
+}
+
+impl RandomLearner {
+    pub fn new(seed: u64) -> Self {
+        Self {
+            rng: rng_stream(seed, Stream::Policy),
+        }
+    }
+}
+
+/// Fills `action` with uniform draws in [−1, 1].
+pub fn uniform_action_into(rng: &mut Xoshiro256PlusPlus, action: &mut [f32]) {
+    for a in action {
+        *a = (2.0 * uniform01(rng) - 1.0) as f32;
+    }
+}
+
+impl Learner for RandomLearner {
+    fn metric_names(&self) -> Vec<&'static str> {
+        Vec::new()
+    }
+    fn explore_into(&mut self, _obs: &[f32], action: &mut [f32]) -> Result<(), TrainError> {
+        uniform_action_into(&mut self.rng, action);
+        Ok(())
+    }
+    fn exploit_into(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), TrainError> {
+        self.explore_into(obs, action)
+    }
+    fn after_step(
+        &mut self,
+        _: u64,
+        _: &mut ReplayBuffer,
+        _: &mut Metrics,
+    ) -> Result<(), TrainError> {
+        Ok(())
+    }
+}
+
+/// Model-free SAC: after the random steps, `updates_per_step` updates on batches from `D_env`.
+#[derive(Debug)]
+pub struct SacLearner {
+    sac: Sac,
+    policy_rng: Xoshiro256PlusPlus,
+    replay_rng: Xoshiro256PlusPlus,
+    batch: Batch,
+    init_steps: u64,
+    updates_per_step: usize,
+}
+
+impl SacLearner {
+    pub fn new(
+        config: &TrainConfig,
+        spec: &EnvSpec,
+        gemm: Arc<dyn Gemm<f32>>,
+    ) -> Result<Self, TrainError> {
+        let mut init_rng = rng_stream(config.seed, Stream::Init);
+        let sac = Sac::new(
+            spec.obs_dim,
+            spec.act_dim,
+            config.sac.clone(),
+            gemm,
+            &mut init_rng,
+        )?;
+        let dims = TransitionDims {
+            obs: spec.obs_dim,
+            act: spec.act_dim,
+        };
+        Ok(Self {
+            sac,
+            policy_rng: rng_stream(config.seed, Stream::Policy),
+            replay_rng: rng_stream(config.seed, Stream::Replay),
+            batch: Batch::new(dims, config.sac.batch_size),
+            init_steps: config.train.init_steps,
+            updates_per_step: config.train.updates_per_step,
+        })
+    }
+    pub fn sac(&self) -> &Sac {
+        &self.sac
+    }
+}
+
+impl Learner for SacLearner {
+    fn metric_names(&self) -> Vec<&'static str> {
+        super::sac::UpdateStats::METRIC_NAMES.to_vec()
+    }
+    fn explore_into(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), TrainError> {
+        Ok(self
+            .sac
+            .act_into(obs, ActMode::Stochastic, &mut self.policy_rng, action)?)
+    }
+    fn exploit_into(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), TrainError> {
+        Ok(self
+            .sac
+            .act_into(obs, ActMode::Deterministic, &mut self.policy_rng, action)?)
+    }
+    fn after_step(
+        &mut self,
+        step: u64,
+        replay: &mut ReplayBuffer,
+        metrics: &mut Metrics,
+    ) -> Result<(), TrainError> {
+        // NOTE: updates start once the random steps are in the buffer (SB3 trains when
+        // `num_timesteps > learning_starts`).
+        if step < self.init_steps.max(1) {
+            return Ok(());
+        }
+        let rows = self.sac.config().batch_size;
+        for _ in 0..self.updates_per_step {
+            replay.sample_mixed_into(&mut self.replay_rng, rows, 1.0, &mut self.batch)?;
+            let stats = self
+                .sac
+                .update_with_batch(&self.batch, &mut self.policy_rng)?;
+            metrics.add_all(&stats.metrics());
+        }
+        Ok(())
+    }
+}
+
+/// Builds the learner `config.algo` names.
+pub fn make_learner(
+    config: &TrainConfig,
+    spec: &EnvSpec,
+    gemm: Arc<dyn Gemm<f32>>,
+) -> Result<Box<dyn Learner>, TrainError> {
+    Ok(match config.algo {
+        Algo::Random => Box::new(RandomLearner::new(config.seed)),
+        Algo::Sac => Box::new(SacLearner::new(config, spec, gemm)?),
+    })
+}
+
+/// `low + (a + 1)/2 · (high − low)`: a normalised action in [−1, 1] to the environment's box.
+pub fn rescale_action_into(spec: &EnvSpec, normalised: &[f32], env_action: &mut [f64]) {
+    for (((e, &a), lo), hi) in env_action
+        .iter_mut()
+        .zip(normalised)
+        .zip(&spec.action_low)
+        .zip(&spec.action_high)
+    {
+        *e = lo + (f64::from(a) + 1.0) * 0.5 * (hi - lo);
+    }
+}
+
+fn to_f32_into(src: &[f64], dst: &mut [f32]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = *s as f32;
+    }
+}
+
+/// One evaluation: mean, spread and length of `episodes` deterministic episodes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EvalStats {
+    pub mean: f64,
+    pub std: f64,
+    pub min: f64,
+    pub max: f64,
+    pub mean_length: f64,
+}
+
+/// Runs `episodes` episodes of the learner's deterministic policy on `env` (its 1000-step time
+/// limit caps them), episode `i` reset with `seed + EVAL_SEED_OFFSET + i`.
+pub fn evaluate(
+    env: &mut dyn Env,
+    learner: &mut dyn Learner,
+    episodes: usize,
+    seed: u64,
+) -> Result<EvalStats, TrainError> {
+    let spec = env.spec().clone();
+    let (mut obs, mut obs32) = (vec![0.0; spec.obs_dim], vec![0.0f32; spec.obs_dim]);
+    let (mut action, mut env_action) = (vec![0.0f32; spec.act_dim], vec![0.0; spec.act_dim]);
+    let mut returns = Vec::with_capacity(episodes);
+    let mut total_len = 0u64;
+    for i in 0..episodes {
+        env.reset_into(
+            Some(seed.wrapping_add(EVAL_SEED_OFFSET + i as u64)),
+            &mut obs,
+        )?;
+        let mut ret = 0.0;
+        loop {
+            to_f32_into(&obs, &mut obs32);
+            learner.exploit_into(&obs32, &mut action)?;
+            rescale_action_into(&spec, &action, &mut env_action);
+            let info = env.step_into(&env_action, &mut obs)?;
+            ret += info.reward;
+            total_len += 1;
+            if info.terminated || info.truncated {
+                break;
+            }
+        }
+        returns.push(ret);
+    }
+    let n = episodes.max(1) as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
+    Ok(EvalStats {
+        mean,
+        std: var.sqrt(),
+        min: returns.iter().copied().fold(f64::INFINITY, f64::min),
+        max: returns.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        mean_length: total_len as f64 / n,
+    })
+}
+
+/// `eval.csv`'s columns.
+pub const EVAL_COLUMNS: [&str; 6] = [
+    "step",
+    "eval/return",
+    "eval/return_std",
+    "eval/return_min",
+    "eval/return_max",
+    "eval/length",
+];
+
+/// `progress.csv`'s leading columns (one row per finished episode); the learner's metrics
+/// follow.
+pub const EPISODE_COLUMNS: [&str; 5] = [
+    "step",
+    "episode",
+    "episode/return",
+    "episode/length",
+    "episode/terminated",
+];
+
+/// What a finished run reports.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    pub steps: u64,
+    pub episodes: u64,
+    /// `(step, mean return)` of every evaluation.
+    pub evals: Vec<(u64, f64)>,
+    pub seconds: f64,
+    /// Bytes of the replay pools.
+    pub replay_bytes: usize,
+}
+
+impl Summary {
+    pub fn last_eval(&self) -> Option<(u64, f64)> {
+        self.evals.last().copied()
+    }
+    pub fn best_eval(&self) -> Option<(u64, f64)> {
+        self.evals
+            .iter()
+            .copied()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    }
+}
+
+/// The GEMM backend of a run.
+pub fn make_gemm(threads: usize) -> Result<Arc<dyn Gemm<f32>>, TrainError> {
+    Ok(Arc::new(MatrixMultiply::new(threads)?))
+}
+
+/// Trains `config` on `env` (made from `config.env`) into `run` (which already holds
+/// `config.toml`), with `bar` showing progress: builds the learner and runs the loop.
+pub fn train(
+    config: &TrainConfig,
+    run: &RunDir,
+    bar: &ProgressBar,
+    env: &mut dyn Env,
+) -> Result<Summary, TrainError> {
+    let gemm = make_gemm(config.threads)?;
+    let spec = env.spec().clone();
+    let mut learner = make_learner(config, &spec, gemm)?;
+    train_with_learner(config, run, bar, env, learner.as_mut())
+}
+
+/// The loop itself, over a given environment and learner (the model-based loop calls this with
+/// its own learner).
+pub fn train_with_learner(
+    config: &TrainConfig,
+    run: &RunDir,
+    bar: &ProgressBar,
+    env: &mut dyn Env,
+    learner: &mut dyn Learner,
+) -> Result<Summary, TrainError> {
+    let spec = env.spec().clone();
+    let mut eval_env = make_env(&config.env)?;
+    let dims = TransitionDims {
+        obs: spec.obs_dim,
+        act: spec.act_dim,
+    };
+    let real_capacity = config
+        .train
+        .buffer_size
+        .min(usize::try_from(config.steps).unwrap_or(usize::MAX));
+    let model_capacity = learner.model_pool_capacity();
+    let mut replay = ReplayBuffer::new(dims, real_capacity, model_capacity);
+    let replay_bytes = Pool::bytes_for(dims, real_capacity) + Pool::bytes_for(dims, model_capacity);
+
+    let metric_names = learner.metric_names();
+    let mut metrics = Metrics::new(&metric_names);
+    let mut columns: Vec<&str> = EPISODE_COLUMNS.to_vec();
+    columns.extend(&metric_names);
+    let mut progress = run.csv("progress.csv", &columns)?;
+    let mut eval_log: CsvLog = run.csv("eval.csv", &EVAL_COLUMNS)?;
+    let mut cells: Vec<Cell> = Vec::with_capacity(columns.len());
+
+    let mut explore_rng = rng_stream(config.seed, Stream::Explore);
+    let (mut obs, mut next_obs) = (vec![0.0; spec.obs_dim], vec![0.0; spec.obs_dim]);
+    let (mut obs32, mut next_obs32) = (vec![0.0f32; spec.obs_dim], vec![0.0f32; spec.obs_dim]);
+    let (mut action, mut env_action) = (vec![0.0f32; spec.act_dim], vec![0.0; spec.act_dim]);
+    env.reset_into(Some(config.seed), &mut obs)?;
+    to_f32_into(&obs, &mut obs32);
+
+    let (mut episode, mut ep_return, mut ep_len) = (0u64, 0.0f64, 0u64);
+    let mut evals = Vec::new();
+    let start = Instant::now();
+    bar.set_length(config.steps);
+    for step in 1..=config.steps {
+        // 1. random actions first, then the learner's (both normalised to [−1, 1])
+        if step <= config.train.init_steps {
+            uniform_action_into(&mut explore_rng, &mut action);
+        } else {
+            learner.explore_into(&obs32, &mut action)?;
+        }
+        // 2. NOTE: the learning stack acts in [−1, 1]; the environment wants its own bounds
+        rescale_action_into(&spec, &action, &mut env_action);
+        let info = env.step_into(&env_action, &mut next_obs)?;
+        to_f32_into(&next_obs, &mut next_obs32);
+        // 3. NOTE: store the true final next_obs, and `terminated` only: a time-limit
+        // truncation is not a terminal state, so its target still bootstraps from s'.
+        replay.real_mut().push(Transition {
+            obs: &obs32,
+            action: &action,
+            reward: info.reward as f32,
+            next_obs: &next_obs32,
+            terminated: info.terminated,
+        })?;
+        ep_return += info.reward;
+        ep_len += 1;
+        // 4. NOTE: on episode end reset; the reset observation is the next step's obs.
+        if info.terminated || info.truncated {
+            cells.clear();
+            cells.extend([
+                Cell::Int(step),
+                Cell::Int(episode),
+                Cell::Float(ep_return),
+                Cell::Int(ep_len),
+                Cell::from(info.terminated),
+            ]);
+            metrics.drain_means_into(&mut cells);
+            progress.write_row(&cells)?;
+            episode += 1;
+            ep_return = 0.0;
+            ep_len = 0;
+            env.reset_into(None, &mut obs)?;
+            to_f32_into(&obs, &mut obs32);
+        } else {
+            std::mem::swap(&mut obs, &mut next_obs);
+            std::mem::swap(&mut obs32, &mut next_obs32);
+        }
+        // 5. the learner's updates, then evaluation
+        learner.after_step(step, &mut replay, &mut metrics)?;
+        if step % config.train.eval_interval == 0 || step == config.steps {
+            let e = evaluate(
+                eval_env.as_mut(),
+                learner,
+                config.train.eval_episodes,
+                config.seed,
+            )?;
+            eval_log.write_row(&[
+                Cell::Int(step),
+                Cell::Float(e.mean),
+                Cell::Float(e.std),
+                Cell::Float(e.min),
+                Cell::Float(e.max),
+                Cell::Float(e.mean_length),
+            ])?;
+            evals.push((step, e.mean));
+            bar.set_message(format!("eval {:.1} @ {step}", e.mean));
+        }
+        if step % 64 == 0 || step == config.steps {
+            bar.set_position(step);
+        }
+    }
+    bar.finish_and_clear();
+    Ok(Summary {
+        steps: config.steps,
+        episodes: episode,
+        evals,
+        seconds: start.elapsed().as_secs_f64(),
+        replay_bytes,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn streams_differ_and_repeat() {
+        use rand::RngCore;
+        let a = rng_stream(3, Stream::Policy).next_u64();
+        assert_eq!(a, rng_stream(3, Stream::Policy).next_u64());
+        assert_ne!(a, rng_stream(3, Stream::Replay).next_u64());
+        assert_ne!(a, rng_stream(4, Stream::Policy).next_u64());
+    }
+
+    #[test]
+    fn actions_rescale_to_the_box() {
+        let spec = crate::env::make_env("InvertedPendulum-v5")
+            .unwrap()
+            .spec()
+            .clone();
+        let mut out = [0.0];
+        rescale_action_into(&spec, &[-1.0], &mut out);
+        assert_eq!(out, [-3.0]);
+        rescale_action_into(&spec, &[0.5], &mut out);
+        assert_eq!(out, [1.5]);
+    }
+
+    #[test]
+    fn metrics_average_between_rows() {
+        let mut m = Metrics::new(&["a", "b"]);
+        m.add("a", 1.0);
+        m.add("a", 3.0);
+        let mut cells = Vec::new();
+        m.drain_means_into(&mut cells);
+        assert_eq!(cells, vec![Cell::Float(2.0), Cell::Empty]);
+        cells.clear();
+        m.drain_means_into(&mut cells);
+        assert_eq!(cells, vec![Cell::Empty, Cell::Empty]);
+    }
+}
