@@ -14,6 +14,7 @@ pub mod adam;
 pub mod dense;
 pub mod ensemble;
 pub mod error;
+pub mod export;
 pub mod gaussian;
 pub mod gemm;
 pub mod init;
