@@ -4,5 +4,6 @@
 pub mod env;
 pub mod model;
 pub mod nn;
+pub mod report;
 pub mod rl;
 pub mod util;

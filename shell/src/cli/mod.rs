@@ -1,6 +1,7 @@
 //! Subcommands and argument definitions.
 
 mod env_cmd;
+mod plot;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -25,12 +26,15 @@ pub enum Command {
     },
     /// Train an agent and write a run folder.
     Train(train::TrainArgs),
+    /// Learning curves (PNG) and a results table (Markdown) from run or experiment folders.
+    Plot(plot::PlotArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Env { command } => env_cmd::run(command),
         Command::Train(args) => train::run(args),
+        Command::Plot(args) => plot::run(args),
     }
 }
 
@@ -60,8 +64,15 @@ fn env_input_error(e: &dembpo::env::EnvError) -> bool {
 /// Library errors that mean the input was wrong.
 fn is_bad_input(err: &anyhow::Error) -> bool {
     use dembpo::env::replay::ReplayError;
+    use dembpo::report::ReportError;
     err.chain().any(|e| {
         e.is::<BadInput>()
+            || matches!(
+                e.downcast_ref::<ReportError>(),
+                Some(
+                    ReportError::NoRuns(_) | ReportError::Read { .. } | ReportError::Format { .. }
+                )
+            )
             || e.downcast_ref().is_some_and(env_input_error)
             || match e.downcast_ref::<ReplayError>() {
                 Some(ReplayError::Env(inner)) => env_input_error(inner),

@@ -1,0 +1,101 @@
+//! `dembpo plot DIR…`: learning curves (PNG) and the results table (Markdown) of runs or
+//! experiments, plus each run's model diagnostics when it has a `model.csv`.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use dembpo::report::csv_table::Table;
+use dembpo::report::curves::{curves, markdown_table};
+use dembpo::report::plot::{Reference, learning_curves_png, lines_png};
+use dembpo::report::runs::collect;
+
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// Run folders, or folders of runs (an experiment: <dir>/<variant>/<seed>/).
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Where to write the figures and the table (default: the first DIR).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Figure title.
+    #[arg(long, default_value = "evaluation return")]
+    pub title: String,
+    /// A dashed horizontal reference line, e.g. SAC's asymptote.
+    #[arg(long)]
+    pub reference: Option<f64>,
+    #[arg(long, default_value = "reference")]
+    pub reference_label: String,
+}
+
+/// Groups of `model.csv` columns drawn together, with their file name and axis label.
+const MODEL_FIGURES: [(&str, &str, &[&str]); 3] = [
+    ("model-lambda.png", "λ(t)", &["model/lambda"]),
+    (
+        "model-w2.png",
+        "W2² (standardised units)",
+        &[
+            "model/bias_w2_before",
+            "model/bias_w2_after",
+            "model/shift_w2_before",
+            "model/shift_w2_after",
+        ],
+    ),
+    (
+        "model-rollouts.png",
+        "fraction",
+        &[
+            "rollout/backward_fraction",
+            "rollout/pool_backward_fraction",
+        ],
+    ),
+];
+
+pub fn run(args: PlotArgs) -> anyhow::Result<()> {
+    let groups = collect(&args.dirs)?;
+    let out = args.out.clone().unwrap_or_else(|| args.dirs[0].clone());
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let curves = curves(&groups);
+    let reference = args.reference.map(|value| Reference {
+        value,
+        label: args.reference_label.clone(),
+    });
+    let png = out.join("curves.png");
+    learning_curves_png(&png, &args.title, &curves, reference.as_ref())?;
+    let table = markdown_table(&curves);
+    let md = out.join("results.md");
+    std::fs::write(&md, &table).with_context(|| format!("cannot write {}", md.display()))?;
+    print!("{table}");
+    println!("wrote {} and {}", png.display(), md.display());
+
+    for (label, runs) in &groups {
+        for run in runs {
+            let model_csv = run.dir.join("model.csv");
+            if !model_csv.is_file() {
+                continue;
+            }
+            let t = Table::read(&model_csv)?;
+            let Some(x) = t.column("step") else { continue };
+            for (file, y_label, cols) in MODEL_FIGURES {
+                let series: Vec<(String, Vec<f64>)> = cols
+                    .iter()
+                    .filter_map(|c| t.column(c).map(|v| (c.to_string(), v)))
+                    .collect();
+                if series.is_empty() {
+                    continue;
+                }
+                let path = run.dir.join(file);
+                lines_png(
+                    &path,
+                    &format!("{label}: {y_label}"),
+                    "environment steps",
+                    y_label,
+                    &x,
+                    &series,
+                )?;
+                println!("wrote {}", path.display());
+            }
+        }
+    }
+    Ok(())
+}

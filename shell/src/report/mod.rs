@@ -1,0 +1,35 @@
+//! What a researcher looks at after training: learning curves over seeds (PNG), a Markdown table
+//! of final and area-under-curve returns, and per-round model diagnostics (λ, bias and shift W2,
+//! rollout directions) from `model.csv`.
+
+pub mod csv_table;
+pub mod curves;
+pub mod plot;
+pub mod runs;
+
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum ReportError {
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {what}")]
+    Format { path: String, what: String },
+    #[error("no runs found under {0} (a run folder holds eval.csv)")]
+    NoRuns(String),
+    #[error(
+        "no TrueType font found for the plots (looked for {0}); install Debian's fonts-dejavu-core or set DEMBPO_FONT to a .ttf file"
+    )]
+    NoFont(String),
+    #[error("plotting failed: {0}")]
+    Plot(String),
+}

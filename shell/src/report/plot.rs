@@ -1,0 +1,267 @@
+//! PNG figures with plotters: learning curves (mean over seeds, shaded ± one standard deviation,
+//! an optional dashed reference line) and line plots of named columns (model diagnostics).
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use super::ReportError;
+use super::curves::Curve;
+
+/// Figure size in pixels.
+pub const WIDTH: u32 = 1000;
+pub const HEIGHT: u32 = 640;
+
+/// Where a TrueType font is looked for: `$DEMBPO_FONT`, then Debian's DejaVu Sans
+/// (package fonts-dejavu-core).
+const FONT_PATHS: [&str; 2] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+];
+
+/// Colour-blind-safe palette (Okabe & Ito 2008).
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(0, 114, 178),
+    RGBColor(213, 94, 0),
+    RGBColor(0, 158, 115),
+    RGBColor(204, 121, 167),
+    RGBColor(230, 159, 0),
+    RGBColor(86, 180, 233),
+    RGBColor(0, 0, 0),
+    RGBColor(240, 228, 66),
+];
+
+/// Registers the font once per process (plotters' ab_glyph backend needs `'static` bytes).
+fn ensure_font() -> Result<(), ReportError> {
+    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
+    let r = FONT.get_or_init(|| {
+        let candidates: Vec<String> = std::env::var("DEMBPO_FONT")
+            .into_iter()
+            .chain(FONT_PATHS.iter().map(|s| s.to_string()))
+            .collect();
+        for path in &candidates {
+            if let Ok(bytes) = std::fs::read(path) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return Ok(());
+                }
+            }
+        }
+        Err(candidates.join(", "))
+    });
+    r.clone().map_err(ReportError::NoFont)
+}
+
+fn plot_err<E: std::fmt::Display>(e: E) -> ReportError {
+    ReportError::Plot(e.to_string())
+}
+
+fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+/// Axis numbers without spurious decimals: 25k, 1.5M, 950, 0.25.
+pub fn tick(v: f64) -> String {
+    let a = v.abs();
+    if a >= 1e6 {
+        format!("{}M", trim(v / 1e6))
+    } else if a >= 1e4 {
+        format!("{}k", trim(v / 1e3))
+    } else if a >= 10.0 || v == 0.0 {
+        format!("{v:.0}")
+    } else {
+        trim(v)
+    }
+}
+
+fn trim(v: f64) -> String {
+    let s = format!("{v:.2}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+/// A reference line, e.g. SAC's asymptote.
+#[derive(Clone, Debug)]
+pub struct Reference {
+    pub value: f64,
+    pub label: String,
+}
+
+/// Learning curves: x = env steps, y = evaluation return.
+pub fn learning_curves_png(
+    path: &Path,
+    title: &str,
+    curves: &[Curve],
+    reference: Option<&Reference>,
+) -> Result<(), ReportError> {
+    ensure_font()?;
+    let (x0, x1) = bounds(curves.iter().flat_map(|c| c.steps.iter().copied()));
+    let (y0, y1) = bounds(
+        curves
+            .iter()
+            .flat_map(|c| c.mean.iter().zip(&c.std).flat_map(|(m, s)| [m - s, m + s]))
+            .chain(reference.map(|r| r.value)),
+    );
+    let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_err)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 26))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(72)
+        .build_cartesian_2d(x0.max(0.0)..x1, y0..y1)
+        .map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("environment steps")
+        .y_desc("evaluation return")
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .light_line_style(WHITE.mix(0.0))
+        .bold_line_style(BLACK.mix(0.08))
+        .draw()
+        .map_err(plot_err)?;
+    for (i, c) in curves.iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        if c.seeds > 1 {
+            let band: Vec<(f64, f64)> = c
+                .steps
+                .iter()
+                .zip(c.mean.iter().zip(&c.std))
+                .map(|(x, (m, s))| (*x, m + s))
+                .chain(
+                    c.steps
+                        .iter()
+                        .rev()
+                        .zip(c.mean.iter().rev().zip(c.std.iter().rev()))
+                        .map(|(x, (m, s))| (*x, m - s)),
+                )
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    band,
+                    color.mix(0.18).filled(),
+                )))
+                .map_err(plot_err)?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                c.steps.iter().copied().zip(c.mean.iter().copied()),
+                color.stroke_width(3),
+            ))
+            .map_err(plot_err)?
+            .label(format!("{} (n={})", c.label, c.seeds))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
+    }
+    if let Some(r) = reference {
+        let style = ShapeStyle::from(&BLACK.mix(0.6)).stroke_width(2);
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(x0.max(0.0), r.value), (x1, r.value)],
+                10,
+                6,
+                style,
+            ))
+            .map_err(plot_err)?
+            .label(r.label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font(("sans-serif", 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .draw()
+        .map_err(plot_err)?;
+    root.present().map_err(plot_err)
+}
+
+/// Several named series against a common x (one line each).
+pub fn lines_png(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    x: &[f64],
+    series: &[(String, Vec<f64>)],
+) -> Result<(), ReportError> {
+    ensure_font()?;
+    let (x0, x1) = bounds(x.iter().copied());
+    let (y0, y1) = bounds(series.iter().flat_map(|(_, ys)| ys.iter().copied()));
+    let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_err)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 26))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(72)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .light_line_style(WHITE.mix(0.0))
+        .bold_line_style(BLACK.mix(0.08))
+        .draw()
+        .map_err(plot_err)?;
+    for (i, (name, ys)) in series.iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        let points: Vec<(f64, f64)> = x
+            .iter()
+            .copied()
+            .zip(ys.iter().copied())
+            .filter(|(_, y)| y.is_finite())
+            .collect();
+        chart
+            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .map_err(plot_err)?
+            .label(name.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font(("sans-serif", 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .draw()
+        .map_err(plot_err)?;
+    root.present().map_err(plot_err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks() {
+        assert_eq!(tick(25_000.0), "25k");
+        assert_eq!(tick(1_500_000.0), "1.5M");
+        assert_eq!(tick(950.0), "950");
+        assert_eq!(tick(0.25), "0.25");
+        assert_eq!(tick(0.0), "0");
+        assert_eq!(tick(-2.5), "-2.5");
+    }
+}

@@ -1,0 +1,105 @@
+//! `dembpo plot` end to end on synthetic run folders: the PNG decodes at the expected size, the
+//! table lists every variant, and bad input gives one line and exit code 2.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dembpo-plot-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn write_run(dir: &Path, scale: f64) {
+    std::fs::create_dir_all(dir).unwrap();
+    let mut csv = String::from(
+        "step,eval/return,eval/return_std,eval/return_min,eval/return_max,eval/length\n",
+    );
+    for i in 0..=10 {
+        let step = i * 1000;
+        csv += &format!("{step},{},0,0,0,1000\n", scale * i as f64);
+    }
+    std::fs::write(dir.join("eval.csv"), csv).unwrap();
+    let mut model = String::from(
+        "round,step,model/lambda,model/bias_w2_before,model/bias_w2_after,model/shift_w2_before,model/shift_w2_after\n",
+    );
+    for r in 0..5 {
+        model += &format!(
+            "{r},{},{},1.0,0.9,0.5,0.4\n",
+            250 * (r + 1),
+            0.8 - 0.1 * r as f64
+        );
+    }
+    std::fs::write(dir.join("model.csv"), model).unwrap();
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    (info.width, info.height)
+}
+
+#[test]
+fn experiment_plot_and_table() {
+    let exp = tmp("exp");
+    for (variant, scale) in [("dembpo", 100.0), ("mbpo", 80.0)] {
+        for seed in 0..2 {
+            write_run(
+                &exp.join(variant).join(format!("seed{seed}")),
+                scale + seed as f64,
+            );
+        }
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args([
+            "plot",
+            exp.to_str().unwrap(),
+            "--reference",
+            "900",
+            "--reference-label",
+            "SAC asymptote",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(png_size(&exp.join("curves.png")), (1000, 640));
+    let table = std::fs::read_to_string(exp.join("results.md")).unwrap();
+    assert!(table.contains("| dembpo | 2 | 1005.0 ± 5.0 |"), "{table}");
+    assert!(table.contains("| mbpo | 2 | 805.0 ± 5.0 |"), "{table}");
+    // Model diagnostics next to each run.
+    assert_eq!(
+        png_size(&exp.join("dembpo/seed0/model-lambda.png")),
+        (1000, 640)
+    );
+    assert_eq!(png_size(&exp.join("mbpo/seed1/model-w2.png")), (1000, 640));
+}
+
+#[test]
+fn plot_bad_input() {
+    let empty = tmp("empty");
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args(["plot", empty.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(
+        err.trim(),
+        format!(
+            "error: no runs found under {} (a run folder holds eval.csv)",
+            empty.display()
+        )
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args(["plot", "/nonexistent/dir"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim(),
+        "error: cannot read /nonexistent/dir: no such folder"
+    );
+}
