@@ -1,0 +1,205 @@
+//! No allocation inside a training step (issue 4): a counting global allocator around the
+//! engine's steps, after the workspaces were sized once.
+//!
+//! - Over an allocation-free GEMM ([`ReferenceGemm`]) the steps allocate nothing at all: the
+//!   engine's own code (layers, heads, losses, Adam, inference) is allocation-free.
+//! - Over `matrixmultiply`, which allocates its packing buffer inside every call (matrixmultiply
+//!   0.3.11 `gemm.rs`, `make_packing_buffer`), a step allocates at most once per GEMM call and
+//!   nowhere else; a backend with preallocated packing (BLAS, or our own kernel) removes those.
+//!
+//! Everything runs in one test so that no other test thread allocates meanwhile.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use dembpo::nn::ensemble::{EnsembleSpec, GaussianEnsemble};
+use dembpo::nn::gemm::DEFAULT_THREADS;
+use dembpo::nn::init::fill_uniform;
+use dembpo::nn::loss::mse_with_grad;
+use dembpo::nn::tanh_gaussian::{
+    TanhGaussianWorkspace, backward_with_workspace, sample_with_workspace,
+};
+use dembpo::nn::{
+    Activation, Adam, AdamConfig, Backward, Gemm, MatMut, MatRef, MatrixMultiply, Mlp, MlpSpec,
+    ReferenceGemm,
+};
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator unchanged, counting calls that obtain memory.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// A GEMM wrapper counting calls, to bound the backend's own allocations.
+#[derive(Debug)]
+struct CountingGemm<G>(G, AtomicUsize);
+
+impl<G: Gemm<f32>> Gemm<f32> for CountingGemm<G> {
+    fn gemm(
+        &self,
+        alpha: f32,
+        a: MatRef<'_, f32>,
+        b: MatRef<'_, f32>,
+        beta: f32,
+        c: MatMut<'_, f32>,
+    ) {
+        self.1.fetch_add(1, Ordering::SeqCst);
+        self.0.gemm(alpha, a, b, beta, c);
+    }
+}
+
+/// (allocations, GEMM calls) of running `f` `reps` times.
+fn count(gemm: &CountingGemm<impl Gemm<f32>>, reps: usize, mut f: impl FnMut()) -> (usize, usize) {
+    let (a0, g0) = (
+        ALLOCATIONS.load(Ordering::SeqCst),
+        gemm.1.load(Ordering::SeqCst),
+    );
+    for _ in 0..reps {
+        f();
+    }
+    (
+        ALLOCATIONS.load(Ordering::SeqCst) - a0,
+        gemm.1.load(Ordering::SeqCst) - g0,
+    )
+}
+
+fn random(n: usize, rng: &mut Xoshiro256PlusPlus) -> Vec<f32> {
+    let mut v = vec![0.0; n];
+    fill_uniform(&mut v, 1.0, rng);
+    v
+}
+
+/// SAC-like and MBPO-like steps over `gemm`; returns (allocations, GEMM calls) of each.
+fn steps<G: Gemm<f32> + 'static>(gemm: Arc<CountingGemm<G>>) -> Vec<(&'static str, usize, usize)> {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+    let backend: Arc<dyn Gemm<f32>> = gemm.clone();
+    let (s, a, batch) = (11, 3, 32);
+    let mut out = Vec::new();
+
+    // critic step with input gradients (the actor loss's path) + Adam
+    let mut critic = Mlp::new(
+        MlpSpec::plain(s + a, &[64, 64], 1, Activation::Relu),
+        backend.clone(),
+        &mut rng,
+    )
+    .unwrap();
+    let mut cws = critic.workspace(batch);
+    let mut cadam = Adam::new(
+        AdamConfig::with_lr(3e-4).with_max_grad_norm(10.0),
+        critic.params(),
+    );
+    let (x, target) = (random(batch * (s + a), &mut rng), random(batch, &mut rng));
+    let mut grad = vec![0.0; batch];
+    let mut target_critic = critic.params().clone();
+    let mut critic_step = || {
+        critic.params_mut().zero_grad();
+        let q = critic.forward_with_workspace(&x, &mut cws).unwrap();
+        mse_with_grad(q, &target, 0.5, &mut grad);
+        critic
+            .backward_with_workspace(&grad, &mut cws, Backward::BOTH)
+            .unwrap();
+        cadam.step(critic.params_mut()).unwrap();
+        target_critic
+            .polyak_update_from(critic.params(), 5e-3)
+            .unwrap();
+    };
+    critic_step();
+    let (allocs, calls) = count(&gemm, 10, &mut critic_step);
+    out.push(("critic step", allocs, calls));
+
+    // actor step through the tanh-Gaussian head
+    let mut actor = Mlp::new(
+        MlpSpec::plain(s, &[64, 64], 2 * a, Activation::Relu),
+        backend.clone(),
+        &mut rng,
+    )
+    .unwrap();
+    let mut aws = actor.workspace(batch);
+    let mut tg = TanhGaussianWorkspace::new(a, batch);
+    let mut aadam = Adam::new(AdamConfig::with_lr(3e-4), actor.params());
+    let (obs, noise) = (random(batch * s, &mut rng), random(batch * a, &mut rng));
+    let (ga, gl) = (vec![0.1; batch * a], vec![1.0 / batch as f32; batch]);
+    let mut graw = vec![0.0; batch * 2 * a];
+    let mut actor_step = || {
+        actor.params_mut().zero_grad();
+        let raw = actor.forward_with_workspace(&obs, &mut aws).unwrap();
+        sample_with_workspace(raw, &noise, &mut tg).unwrap();
+        backward_with_workspace(&tg, &ga, &gl, &mut graw).unwrap();
+        actor
+            .backward_with_workspace(&graw, &mut aws, Backward::PARAMS)
+            .unwrap();
+        aadam.step(actor.params_mut()).unwrap();
+    };
+    actor_step();
+    let (allocs, calls) = count(&gemm, 10, &mut actor_step);
+    out.push(("actor step", allocs, calls));
+
+    // dynamics ensemble NLL step and inference
+    let mut ens =
+        GaussianEnsemble::new(&EnsembleSpec::mbpo(7, s + a, s + 1), backend, &mut rng).unwrap();
+    let mut ews = ens.workspace(batch);
+    let mut eadam = Adam::new(AdamConfig::with_lr(1e-3), ens.params());
+    let ex = random(7 * batch * (s + a), &mut rng);
+    let ey = random(7 * batch * (s + 1), &mut rng);
+    let mut ens_step = || {
+        ens.nll_step_with_workspace(&ex, &ey, &mut ews, &mut eadam)
+            .unwrap();
+    };
+    ens_step();
+    let (allocs, calls) = count(&gemm, 5, &mut ens_step);
+    out.push(("ensemble step", allocs, calls));
+
+    let mut pws = ens.predict_workspace(batch);
+    let (mut mean, mut logvar) = (
+        vec![0.0; 7 * batch * (s + 1)],
+        vec![0.0; 7 * batch * (s + 1)],
+    );
+    let mut predict = || {
+        ens.predict_with_workspace(&ex, &mut pws, &mut mean, &mut logvar)
+            .unwrap()
+    };
+    predict();
+    let (allocs, calls) = count(&gemm, 5, &mut predict);
+    out.push(("ensemble inference", allocs, calls));
+    out
+}
+
+#[test]
+fn training_steps_do_not_allocate() {
+    for (what, allocs, calls) in steps(Arc::new(CountingGemm(ReferenceGemm, AtomicUsize::new(0)))) {
+        eprintln!("{what} over ReferenceGemm: {allocs} allocations, {calls} GEMM calls");
+        assert!(calls > 0);
+        assert_eq!(allocs, 0, "{what} allocated {allocs} times");
+    }
+    let mm = MatrixMultiply::new(DEFAULT_THREADS).unwrap();
+    for (what, allocs, calls) in steps(Arc::new(CountingGemm(mm, AtomicUsize::new(0)))) {
+        eprintln!("{what} over matrixmultiply: {allocs} allocations, {calls} GEMM calls");
+        assert!(
+            allocs <= calls,
+            "{what}: {allocs} allocations for {calls} GEMM calls"
+        );
+    }
+}
