@@ -1,0 +1,78 @@
+//! Single-state latency of the core's inference engines, Hopper preset (issue 3 bars on this
+//! machine: ensemble step with all 7 members ≤ 150 µs, actor call ≤ 15 µs).
+//! `cargo bench --bench core_inference`
+
+#[path = "../tests/core_common/mod.rs"]
+mod core_common;
+
+use core_common::*;
+use criterion::{Criterion, black_box, criterion_group, criterion_main};
+use dembpo_core::EliteChoice;
+use rand::SeedableRng;
+
+fn bench(c: &mut Criterion) {
+    let ens_blob = hopper_ensemble_blob(1);
+    let actor_blob = hopper_actor_blob(2);
+    let mut ens = Box::new(HopperEnsemble::from_blob(&ens_blob).unwrap());
+    let mut actor = Box::new(HopperActor::from_blob(&actor_blob).unwrap());
+    let s: [f32; HOPPER_S] = core::array::from_fn(|i| 0.1 * i as f32 - 0.5);
+    let a = [0.2f32, -0.3, 0.4];
+    let t = HOPPER_S + 1;
+    let mut means = vec![0.0f32; MEMBERS * t];
+    let mut logvars = vec![0.0f32; MEMBERS * t];
+    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(0);
+
+    c.bench_function("core/ensemble_all_7_members (Hopper 14->4x200->24)", |b| {
+        b.iter(|| {
+            ens.all_members_into(black_box(&s), black_box(&a), &mut means, &mut logvars)
+                .unwrap();
+            black_box(&means);
+        })
+    });
+    c.bench_function("core/ensemble_step_one_elite (Hopper)", |b| {
+        let (mut next, mut r) = ([0.0f32; HOPPER_S], 0.0f32);
+        b.iter(|| {
+            ens.step_into(
+                black_box(&s),
+                black_box(&a),
+                EliteChoice::Random,
+                &mut rng,
+                &mut next,
+                &mut r,
+            )
+            .unwrap();
+            black_box(&next);
+        })
+    });
+    c.bench_function("core/ensemble_step_with_disagreement (5 elites)", |b| {
+        let (mut next, mut r) = ([0.0f32; HOPPER_S], 0.0f32);
+        b.iter(|| {
+            black_box(
+                ens.step_with_disagreement_into(black_box(&s), &a, &mut rng, &mut next, &mut r)
+                    .unwrap(),
+            );
+        })
+    });
+    c.bench_function("core/actor_deterministic (Hopper 11->256->256->6)", |b| {
+        let mut act = [0.0f32; HOPPER_A];
+        b.iter(|| {
+            actor
+                .act_deterministic_into(black_box(&s), &mut act)
+                .unwrap();
+            black_box(&act);
+        })
+    });
+    c.bench_function("core/actor_sample (Hopper)", |b| {
+        let mut act = [0.0f32; HOPPER_A];
+        b.iter(|| {
+            black_box(
+                actor
+                    .act_sample_into(black_box(&s), &mut rng, &mut act)
+                    .unwrap(),
+            )
+        })
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
