@@ -393,3 +393,147 @@ fn buffer_and_shape_errors() {
         Err(RolloutError::InvalidEpsilon)
     );
 }
+
+#[test]
+fn core_rollout_model_drives_all_modes() {
+    use dembpo_core::activation::Activation::{Identity, Relu, Silu};
+    use dembpo_core::rollout::CoreRolloutModel;
+    use dembpo_core::weights::*;
+    use dembpo_core::{Ensemble, ReversePolicy, TanhGaussianActor};
+    // S = 2, A = 1, T = 3; weights are small deterministic patterns.
+    let pat = |n: usize, k: f32| -> Vec<f32> {
+        (0..n)
+            .map(|i| ((i * 37 % 17) as f32 / 17.0 - 0.5) * k)
+            .collect()
+    };
+    let (w0, b0, w1, b1) = (pat(3 * 8, 0.5), pat(8, 0.1), pat(8 * 6, 0.3), pat(6, 0.1));
+    let layers = [
+        DenseRef {
+            weight: &w0,
+            bias: &b0,
+            activation: Silu,
+        },
+        DenseRef {
+            weight: &w1,
+            bias: &b1,
+            activation: Identity,
+        },
+    ];
+    let (hi, lo) = ([0.5f32; 3], [-10.0f32; 3]);
+    let member = MemberRef {
+        layers: &layers,
+        max_logvar: &hi,
+        min_logvar: &lo,
+    };
+    let members = [member, member, member];
+    let ens = |direction| {
+        let net = NetworkRef::Ensemble(EnsembleRef {
+            state_dim: 2,
+            action_dim: 1,
+            direction,
+            input_mean: &[0.0; 3],
+            input_std: &[1.0; 3],
+            target_mean: &[0.0; 3],
+            target_std: &[0.1; 3],
+            elites: &[0, 2],
+            members: &members,
+        });
+        let mut b = vec![0u8; encoded_len(&net).unwrap()];
+        encode_into(&net, &mut b).unwrap();
+        b
+    };
+    let (pw0, pb0, pw1, pb1) = (pat(2 * 8, 0.5), pat(8, 0.1), pat(8 * 2, 0.3), pat(2, 0.1));
+    let players = [
+        DenseRef {
+            weight: &pw0,
+            bias: &pb0,
+            activation: Relu,
+        },
+        DenseRef {
+            weight: &pw1,
+            bias: &pb1,
+            activation: Identity,
+        },
+    ];
+    let actor_net = NetworkRef::Actor(ActorRef {
+        input_mean: &[0.0; 2],
+        input_std: &[1.0; 2],
+        action_scale: &[1.0],
+        action_offset: &[0.0],
+        layers: &players,
+    });
+    let rev_net = NetworkRef::Reverse(ReverseRef {
+        input_mean: &[0.0; 2],
+        input_std: &[1.0; 2],
+        layers: &players,
+        max_logvar: &[1.0],
+        min_logvar: &[-10.0],
+    });
+    let enc = |n: &NetworkRef<'_>| {
+        let mut b = vec![0u8; encoded_len(n).unwrap()];
+        encode_into(n, &mut b).unwrap();
+        b
+    };
+    let (fb, bb, ab, rb) = (
+        ens(Direction::Forward),
+        ens(Direction::Backward),
+        enc(&actor_net),
+        enc(&rev_net),
+    );
+    let mut fwd = Ensemble::<2, 8, 3>::from_blob(&fb).unwrap();
+    let mut bwd = Ensemble::<2, 8, 3>::from_blob(&bb).unwrap();
+    let mut actor = TanhGaussianActor::<2, 8>::from_blob(&ab).unwrap();
+    let mut rev = ReversePolicy::<2, 8>::from_blob(&rb).unwrap();
+    let mut model = CoreRolloutModel {
+        forward: Some((&mut fwd, &mut actor)),
+        backward: Some((&mut bwd, &mut rev)),
+    };
+    let n = 4;
+    for mode in [
+        RolloutMode::Forward { horizon: 3 },
+        RolloutMode::Bidirectional {
+            forward: 2,
+            backward: 2,
+        },
+        RolloutMode::AdaptiveLength { horizon: 5 },
+        RolloutMode::AdaptiveError {
+            horizon: 6,
+            epsilon: 10.0,
+        },
+    ] {
+        let mut paths = vec![PathState::new(mode, &mut Xoshiro256PlusPlus::seed_from_u64(0)); n];
+        let mut floats = vec![0f32; RolloutBuffers::f32_len(n, 2, 1)];
+        let mut index = vec![0u32; RolloutBuffers::index_len(n)];
+        let mut buf = RolloutBuffers::new::<()>(2, 1, &mut paths, &mut floats, &mut index).unwrap();
+        let starts = vec![0.1f32; 2 * n];
+        let mut kept = 0usize;
+        let mut sink = |t: &Transition<'_>| {
+            assert!(t.state.iter().chain(t.next_state).all(|x| x.is_finite()));
+            assert!((-1.0..=1.0).contains(&t.action[0]));
+            kept += 1;
+        };
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+        let stats = run(
+            mode,
+            &mut model,
+            &mut AlwaysValid,
+            &mut sink,
+            &mut rng,
+            &starts,
+            &starts,
+            &mut buf,
+        )
+        .unwrap();
+        assert_eq!(stats.kept[0] + stats.kept[1], kept as u64);
+        let n32 = n as u32;
+        let want = match mode {
+            RolloutMode::Forward { .. } => n32 * 3..=n32 * 3,
+            RolloutMode::Bidirectional { .. } => n32 * 4..=n32 * 4,
+            // H = 5: min(k1, 5 − k1) ∈ {1, 2}.
+            RolloutMode::AdaptiveLength { .. } => n32..=n32 * 2,
+            // ε = 10 is never reached by these small networks: the budget H = 6 stops each path.
+            RolloutMode::AdaptiveError { .. } => n32 * 6..=n32 * 6,
+        };
+        assert!(want.contains(&(kept as u32)), "{mode:?}: {kept}");
+    }
+}
