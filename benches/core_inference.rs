@@ -10,6 +10,28 @@ use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use dembpo_core::EliteChoice;
 use rand::SeedableRng;
 
+/// On-CPU nanoseconds of the current thread (first field of /proc/thread-self/schedstat), so
+/// the per-call cost can be read even when other jobs share the 2 cores (criterion's wall
+/// times then include time the thread spent waiting for a core).
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+/// Median over 7 rounds of on-CPU µs per call of `f`.
+fn cpu_us_per_call(mut f: impl FnMut(), calls: u32) -> Option<f64> {
+    let mut v = Vec::new();
+    for _ in 0..7 {
+        let t0 = thread_cpu_ns()?;
+        for _ in 0..calls {
+            f();
+        }
+        v.push((thread_cpu_ns()? - t0) as f64 / 1e3 / f64::from(calls));
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[3])
+}
+
 fn bench(c: &mut Criterion) {
     let ens_blob = hopper_ensemble_blob(1);
     let actor_blob = hopper_actor_blob(2);
@@ -22,6 +44,29 @@ fn bench(c: &mut Criterion) {
     let mut logvars = vec![0.0f32; MEMBERS * t];
     let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(0);
 
+    if let (Some(e), Some(p)) = (
+        cpu_us_per_call(
+            || {
+                ens.all_members_into(black_box(&s), &a, &mut means, &mut logvars)
+                    .unwrap()
+            },
+            500,
+        ),
+        cpu_us_per_call(
+            || {
+                let mut act = [0.0f32; HOPPER_A];
+                actor
+                    .act_deterministic_into(black_box(&s), &mut act)
+                    .unwrap();
+                black_box(act);
+            },
+            5000,
+        ),
+    ) {
+        println!(
+            "on-CPU time per call (median of 7): ensemble all 7 members {e:.1} µs (bar 150), actor {p:.2} µs (bar 15)"
+        );
+    }
     c.bench_function("core/ensemble_all_7_members (Hopper 14->4x200->24)", |b| {
         b.iter(|| {
             ens.all_members_into(black_box(&s), black_box(&a), &mut means, &mut logvars)
