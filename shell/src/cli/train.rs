@@ -9,7 +9,6 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use dembpo::env::make_env;
 use dembpo::rl::config::{self, ConfigError};
 use dembpo::rl::run_dir::{RunDir, RunDirError};
 use dembpo::rl::train;
@@ -76,7 +75,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     }
     .map_err(config_error)?;
 
-    let mut env = make_env(&config.env)?;
+    let mut env = dembpo::rl::train::make_config_env(&config)?;
     let spec = env.spec().clone();
     config.resolve_for_env(spec.act_dim);
     let out = args.out.clone().unwrap_or_else(|| {

@@ -270,6 +270,13 @@ pub struct RoundBuffers {
     index: Vec<u32>,
 }
 
+impl RoundBuffers {
+    /// The paths of the last round, with their kept lengths and accumulated errors.
+    pub fn paths(&self) -> &[dembpo_core::rollout::PathState] {
+        &self.paths
+    }
+}
+
 /// Runs one rollout round: `mode` from the given start states (`n × S` each; pass the same rows
 /// twice for the adaptive modes), kept transitions to `sink`.
 #[allow(clippy::too_many_arguments)]

@@ -7,9 +7,12 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use super::model_based::{Lambda, ModelBasedConfig, variant_defaults};
 use super::sac::SacConfig;
+use crate::env::EnvOptions;
 
-/// The algorithm a run trains. The model-based variants (DESIGN §1.6) join this list.
+/// The algorithm a run trains: the baselines and DEMBPO's variants (DESIGN §1.6), all one code
+/// path ([`super::model_based`]) apart from the model-free two.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Algo {
@@ -17,15 +20,72 @@ pub enum Algo {
     Random,
     /// Soft Actor-Critic, model-free (Haarnoja et al. 2018).
     Sac,
+    /// MBPO: forward rollouts, no stage 2 (Janner et al. 2019).
+    Mbpo,
+    /// BMPO: forward and backward rollouts, no stage 2 (Lai et al. 2020).
+    Bmpo,
+    /// USB-PO-like: forward rollouts, stage 2 with λ = 0.5 and the disagreement bias.
+    Usbpo,
+    /// DEMBPO: stage 2 with the decaying λ and adaptive bidirectional rollouts.
+    Dembpo,
+    /// Ablation: adaptive rollouts without stage 2.
+    DembpoNoConstraint,
+    /// Ablation: stage 2 with forward rollouts only.
+    DembpoForwardOnly,
 }
 
 impl Algo {
-    pub const ALL: [Algo; 2] = [Algo::Random, Algo::Sac];
+    pub const ALL: [Algo; 8] = [
+        Algo::Random,
+        Algo::Sac,
+        Algo::Mbpo,
+        Algo::Bmpo,
+        Algo::Usbpo,
+        Algo::Dembpo,
+        Algo::DembpoNoConstraint,
+        Algo::DembpoForwardOnly,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
             Algo::Random => "random",
             Algo::Sac => "sac",
+            Algo::Mbpo => "mbpo",
+            Algo::Bmpo => "bmpo",
+            Algo::Usbpo => "usbpo",
+            Algo::Dembpo => "dembpo",
+            Algo::DembpoNoConstraint => "dembpo-no-constraint",
+            Algo::DembpoForwardOnly => "dembpo-forward-only",
+        }
+    }
+
+    /// Whether the algorithm learns dynamics models (everything but random and SAC).
+    pub fn is_model_based(self) -> bool {
+        !matches!(self, Algo::Random | Algo::Sac)
+    }
+
+    /// Every name, comma-separated (for error messages).
+    pub fn names() -> String {
+        Self::ALL.map(Algo::name).join(", ")
+    }
+}
+
+/// Which observation an environment gives (DESIGN §1.1).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Observation {
+    /// Gymnasium's default v5 observation.
+    #[default]
+    Full,
+    /// MBPO's truncated Ant (27) and Humanoid (45) observations; the default elsewhere.
+    MbpoTruncated,
+}
+
+impl Observation {
+    pub fn env_options(self, env: &str) -> EnvOptions {
+        match self {
+            Observation::Full => EnvOptions::default(),
+            Observation::MbpoTruncated => EnvOptions::mbpo_truncated(env),
         }
     }
 }
@@ -100,6 +160,12 @@ pub struct TrainConfig {
     pub train: LoopConfig,
     #[serde(default)]
     pub sac: SacConfig,
+    /// Which observation the environment gives.
+    #[serde(default)]
+    pub observation: Observation,
+    /// The model-based loop (ignored by random and SAC).
+    #[serde(default)]
+    pub model_based: ModelBasedConfig,
 }
 
 impl Default for TrainConfig {
@@ -113,6 +179,8 @@ impl Default for TrainConfig {
             dembpo_version: env!("CARGO_PKG_VERSION").to_string(),
             train: LoopConfig::default(),
             sac: SacConfig::default(),
+            observation: Observation::Full,
+            model_based: ModelBasedConfig::default(),
         }
     }
 }
@@ -129,10 +197,20 @@ pub enum ConfigError {
     SetSyntax(String),
     #[error("--set {key}: '{part}' is a value, not a table")]
     SetPath { key: String, part: String },
-    #[error("unknown algorithm '{0}'; valid: random, sac")]
+    #[error("{}", unknown_algo_message(.0))]
     UnknownAlgo(String),
     #[error("{0}")]
     Invalid(String),
+}
+
+fn unknown_algo_message(name: &str) -> String {
+    let suggestion = crate::util::suggest(name, &Algo::ALL.map(Algo::name))
+        .map(|s| format!(" (did you mean '{s}'?)"))
+        .unwrap_or_default();
+    format!(
+        "unknown algorithm '{name}'{suggestion}; valid: {}",
+        Algo::names()
+    )
 }
 
 /// Builds a configuration from the defaults, an optional TOML document and `key=value`
@@ -140,11 +218,49 @@ pub enum ConfigError {
 pub fn resolve(file: Option<&str>, sets: &[String]) -> Result<TrainConfig, ConfigError> {
     let mut table = toml::Table::try_from(TrainConfig::default())
         .map_err(|e| ConfigError::Parse(e.to_string()))?;
-    if let Some(text) = file {
-        let doc: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| ConfigError::Parse(e.message().to_string()))?;
-        merge(&mut table, doc);
+    let doc: Option<toml::Table> = match file {
+        Some(text) => Some(
+            text.parse()
+                .map_err(|e: toml::de::Error| ConfigError::Parse(e.message().to_string()))?,
+        ),
+        None => None,
+    };
+    // The model-based variants sit on top of their environment's preset and their variant's
+    // rollout / λ / bias, both under the file and the overrides: find algo and env first.
+    let mut probe = table.clone();
+    if let Some(d) = &doc {
+        merge(&mut probe, d.clone());
+    }
+    for set in sets {
+        apply_set(&mut probe, set)?;
+    }
+    let algo = match probe.get("algo") {
+        Some(toml::Value::String(a)) => Some(a.parse::<Algo>()?),
+        _ => None,
+    };
+    if let Some(algo) = algo.filter(|a| a.is_model_based()) {
+        if let Some(toml::Value::String(env)) = probe.get("env")
+            && let Some(preset) = model_based_preset(env)
+        {
+            let preset: toml::Table = preset.parse().map_err(|e: toml::de::Error| {
+                ConfigError::Parse(format!("preset for {env}: {}", e.message()))
+            })?;
+            merge(&mut table, preset);
+        }
+        if let Some((rollout, lambda, bias)) = variant_defaults(algo.name()) {
+            let variant = toml::Table::try_from(VariantTable {
+                model_based: VariantSettings {
+                    rollout,
+                    lambda: Lambda(lambda),
+                    bias,
+                },
+            })
+            .map_err(|e| ConfigError::Parse(e.to_string()))?;
+            merge(&mut table, variant);
+        }
+    }
+    if let Some(d) = doc {
+        merge(&mut table, d);
     }
     for set in sets {
         apply_set(&mut table, set)?;
@@ -155,6 +271,37 @@ pub fn resolve(file: Option<&str>, sets: &[String]) -> Result<TrainConfig, Confi
     config.dembpo_version = env!("CARGO_PKG_VERSION").to_string();
     config.validate()?;
     Ok(config)
+}
+
+#[derive(Serialize)]
+struct VariantTable {
+    model_based: VariantSettings,
+}
+
+#[derive(Serialize)]
+struct VariantSettings {
+    rollout: super::model_based::RolloutKind,
+    lambda: Lambda,
+    bias: crate::model::stage2::BiasEstimate,
+}
+
+/// The model-based preset of `env` (`configs/model_based/<env>.toml`, values and sources in its
+/// comments).
+pub fn model_based_preset(env: &str) -> Option<&'static str> {
+    Some(match env {
+        "Hopper-v5" => include_str!("../../../configs/model_based/Hopper-v5.toml"),
+        "Walker2d-v5" => include_str!("../../../configs/model_based/Walker2d-v5.toml"),
+        "HalfCheetah-v5" => include_str!("../../../configs/model_based/HalfCheetah-v5.toml"),
+        "Ant-v5" => include_str!("../../../configs/model_based/Ant-v5.toml"),
+        "Humanoid-v5" => include_str!("../../../configs/model_based/Humanoid-v5.toml"),
+        "InvertedPendulum-v5" => {
+            include_str!("../../../configs/model_based/InvertedPendulum-v5.toml")
+        }
+        "InvertedDoublePendulum-v5" => {
+            include_str!("../../../configs/model_based/InvertedDoublePendulum-v5.toml")
+        }
+        _ => return None,
+    })
 }
 
 /// Reads `path` and resolves it with `sets`.
@@ -244,6 +391,9 @@ impl TrainConfig {
         if !(s.init_alpha > 0.0 && s.init_alpha.is_finite()) {
             return bad("sac.init_alpha must be positive");
         }
+        if self.algo.is_model_based() {
+            self.model_based.validate()?;
+        }
         Ok(())
     }
 
@@ -317,13 +467,69 @@ mod tests {
         );
         assert!(matches!(err(&["nokey"]), ConfigError::SetSyntax(_)));
         assert!(matches!(err(&["steps.x=1"]), ConfigError::SetPath { .. }));
-        assert!(matches!(err(&["algo=ppo"]), ConfigError::Parse(_)));
+        assert!(matches!(err(&["algo=ppo"]), ConfigError::UnknownAlgo(a) if a == "ppo"));
         assert!(matches!(err(&["steps=0"]), ConfigError::Invalid(_)));
         assert!(matches!(
             err(&["train.init_steps=-1"]),
             ConfigError::Parse(_)
         ));
         assert_eq!("sac".parse::<Algo>(), Ok(Algo::Sac));
+    }
+
+    #[test]
+    fn model_based_presets_and_variants_layer_under_the_user() {
+        let c = resolve(None, &["algo=dembpo".into(), "env=Hopper-v5".into()]).unwrap();
+        assert_eq!(c.model_based.horizon, [20, 150, 1, 15]);
+        assert_eq!(c.model_based.updates_per_step, 20);
+        assert_eq!(c.sac.target_entropy, Some(-1.0));
+        assert_eq!(
+            c.model_based.rollout,
+            super::super::model_based::RolloutKind::AdaptiveLength
+        );
+        let c = resolve(
+            None,
+            &[
+                "algo=usbpo".into(),
+                "env=InvertedPendulum-v5".into(),
+                "model_based.updates_per_step=3".into(),
+            ],
+        )
+        .unwrap();
+        assert_eq!(
+            (
+                c.model_based.updates_per_step,
+                c.model_based.epoch_length,
+                c.train.init_steps
+            ),
+            (3, 250, 500)
+        );
+        assert_eq!(String::from(c.model_based.lambda), "constant:0.5");
+        assert_eq!(
+            c.model_based.bias,
+            crate::model::stage2::BiasEstimate::Disagreement
+        );
+        let c = resolve(None, &["algo=mbpo".into(), "env=Humanoid-v5".into()]).unwrap();
+        assert_eq!(
+            (c.observation, c.model_based.model_hidden[0]),
+            (Observation::MbpoTruncated, 400)
+        );
+        // SAC keeps its own defaults.
+        let c = resolve(None, &["algo=sac".into(), "env=Hopper-v5".into()]).unwrap();
+        assert_eq!((c.train.init_steps, c.sac.target_entropy), (5000, None));
+        let e = resolve(
+            None,
+            &["algo=dembpo".into(), "model_based.real_ratio=2".into()],
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "model_based.real_ratio = 2 must lie in [0, 1]"
+        );
+        let e = "dembpo-no-constrain"
+            .parse::<Algo>()
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("unknown algorithm 'dembpo-no-constrain' (did you mean 'dembpo-no-constraint'?); valid: random, sac, mbpo"), "{e}");
     }
 
     #[test]

@@ -9,6 +9,7 @@
 //!   algorithms implement.
 
 pub mod config;
+pub mod model_based;
 pub mod replay;
 pub mod run_dir;
 pub mod sac;

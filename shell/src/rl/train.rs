@@ -27,7 +27,7 @@ use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use thiserror::Error;
 
-use crate::env::{Env, EnvError, EnvSpec, make_env};
+use crate::env::{Env, EnvError, EnvSpec};
 use crate::nn::{Gemm, MatrixMultiply, NnError};
 
 use super::config::{Algo, ConfigError, TrainConfig};
@@ -278,12 +278,29 @@ impl Learner for SacLearner {
 pub fn make_learner(
     config: &TrainConfig,
     spec: &EnvSpec,
+    termination: crate::env::Termination,
     gemm: Arc<dyn Gemm<f32>>,
+    run: &RunDir,
 ) -> Result<Box<dyn Learner>, TrainError> {
     Ok(match config.algo {
         Algo::Random => Box::new(RandomLearner::new(config.seed)),
         Algo::Sac => Box::new(SacLearner::new(config, spec, gemm)?),
+        _ => Box::new(super::model_based::ModelBasedLearner::new(
+            config.model_based.clone(),
+            config.sac.clone(),
+            spec,
+            termination,
+            config.train.init_steps,
+            config.seed,
+            gemm,
+            run,
+        )?),
     })
+}
+
+/// The environment `config` names, with the observation it asks for.
+pub fn make_config_env(config: &TrainConfig) -> Result<Box<dyn Env>, EnvError> {
+    crate::env::make_env_with(&config.env, &config.observation.env_options(&config.env))
 }
 
 /// `low + (a + 1)/2 · (high − low)`: a normalised action in [−1, 1] to the environment's box.
@@ -417,7 +434,7 @@ pub fn train(
 ) -> Result<Summary, TrainError> {
     let gemm = make_gemm(config.threads)?;
     let spec = env.spec().clone();
-    let mut learner = make_learner(config, &spec, gemm)?;
+    let mut learner = make_learner(config, &spec, env.termination(), gemm, run)?;
     train_with_learner(config, run, bar, env, learner.as_mut())
 }
 
@@ -431,7 +448,7 @@ pub fn train_with_learner(
     learner: &mut dyn Learner,
 ) -> Result<Summary, TrainError> {
     let spec = env.spec().clone();
-    let mut eval_env = make_env(&config.env)?;
+    let mut eval_env = make_config_env(config)?;
     let dims = TransitionDims {
         obs: spec.obs_dim,
         act: spec.act_dim,

@@ -1,0 +1,1221 @@
+//! The model-based loop shared by MBPO, BMPO, the USB-PO-like variant and DEMBPO (DESIGN §1.1,
+//! §1.6): one [`Learner`] whose configuration picks the rollout mode, the λ schedule of stage 2
+//! and the bias estimate.
+//!
+//! After each env step (on top of the shared loop in [`super::train`]):
+//! 1. the reverse policy (when backward rollouts are on) takes one maximum-likelihood step on the
+//!    recent real transitions;
+//! 2. every `model_train_freq` steps from the end of the random steps on, a *model round*:
+//!    keep M1 (copies of the ensembles) → stage 1 (maximum likelihood, early stopping, elites) →
+//!    stage 2 when the λ schedule runs it (from the second round on) → ε for adaptive-error →
+//!    `rollout_batch` rollouts through the core's selection rule into `D_model` → one row of
+//!    `model.csv`;
+//! 3. `G` SAC updates on batches of which a fraction `real_ratio` comes from `D_env`.
+//!
+//! Wall-clock timing per phase goes to `timing.csv`, never into the CSV files that a determinism
+//! check compares.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::Instant;
+
+use dembpo_core::rollout::{RolloutMode, Transition as ModelTransition, calibrate_epsilon};
+use dembpo_core::schedule::{HorizonSchedule, LambdaSchedule};
+use dembpo_core::w2::mean_pairwise_w2_diag;
+use rand::RngCore;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use serde::{Deserialize, Serialize};
+
+use super::config::ConfigError;
+use super::replay::{Batch, Pool, ReplayBuffer, Transition, TransitionDims};
+use super::run_dir::{Cell, CsvLog, RunDir};
+use super::sac::{ActMode, PolicyWorkspace, Sac, SacConfig, UpdateStats};
+use super::train::{Learner, Metrics, Stream, TrainError, rng_stream};
+use crate::env::{EnvSpec, Termination};
+use crate::model::reverse_policy::{ReversePolicy, ReversePolicyConfig};
+use crate::model::rollout::{
+    BatchPolicy, GemmRolloutModel, RolloutScratch, RoundBuffers, rollout_round,
+};
+use crate::model::stage2::{BiasEstimate, Stage2Config, Stage2Report, stage2_update};
+use crate::model::{Direction, DynamicsConfig, DynamicsModel, TrainReport, Transitions};
+use crate::nn::{Gemm, NnError};
+
+/// Which rollout of DESIGN §1.5.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RolloutKind {
+    Forward,
+    Bidirectional,
+    AdaptiveLength,
+    AdaptiveError,
+}
+
+impl RolloutKind {
+    pub const ALL: [RolloutKind; 4] = [
+        Self::Forward,
+        Self::Bidirectional,
+        Self::AdaptiveLength,
+        Self::AdaptiveError,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Forward => "forward",
+            Self::Bidirectional => "bidirectional",
+            Self::AdaptiveLength => "adaptive-length",
+            Self::AdaptiveError => "adaptive-error",
+        }
+    }
+
+    pub fn uses_backward(self) -> bool {
+        self != Self::Forward
+    }
+
+    pub fn parse(s: &str) -> Result<Self, ConfigError> {
+        Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| {
+            ConfigError::Invalid(format!(
+                "unknown rollout mode '{s}'; valid: forward, bidirectional, adaptive-length, adaptive-error"
+            ))
+        })
+    }
+}
+
+/// The λ schedule as written in configurations: `decay`, `constant:C`, `inverted` or `none`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct Lambda(pub LambdaSchedule);
+
+impl Lambda {
+    pub fn parse(s: &str) -> Result<Self, ConfigError> {
+        let bad = || {
+            ConfigError::Invalid(format!(
+                "unknown λ schedule '{s}'; valid: decay, constant:C (0 ≤ C ≤ 1), inverted, none"
+            ))
+        };
+        let schedule = match s {
+            "decay" => LambdaSchedule::DECAY,
+            "inverted" => LambdaSchedule::INVERTED,
+            "none" => LambdaSchedule::None,
+            _ => match s.strip_prefix("constant:") {
+                Some(c) => LambdaSchedule::Constant(c.parse().map_err(|_| bad())?),
+                None => return Err(bad()),
+            },
+        };
+        schedule.validate().map(Lambda).map_err(|_| bad())
+    }
+}
+
+impl TryFrom<String> for Lambda {
+    type Error = ConfigError;
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        Lambda::parse(&s)
+    }
+}
+
+impl From<Lambda> for String {
+    fn from(l: Lambda) -> String {
+        match l.0 {
+            LambdaSchedule::Constant(c) => format!("constant:{c}"),
+            LambdaSchedule::Inverted { .. } => "inverted".into(),
+            LambdaSchedule::None => "none".into(),
+            LambdaSchedule::Decay { .. } => "decay".into(),
+        }
+    }
+}
+
+/// Settings of the model-based loop (`[model_based]` in TOML). Defaults: MBPO's configuration
+/// for Hopper (Janner et al. 2019, `mbpo/examples/config/hopper.py`; DESIGN §1.1–1.5); the
+/// per-environment presets override what differs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelBasedConfig {
+    /// Env steps between model rounds (250; Humanoid 1000).
+    pub model_train_freq: u64,
+    /// Start states per round (100 000).
+    pub rollout_batch: usize,
+    /// Rounds of rollouts `D_model` holds, counted in epochs (1).
+    pub retain_epochs: u64,
+    /// Env steps per epoch (1000; InvertedPendulum 250).
+    pub epoch_length: u64,
+    /// `[e0, e1, h0, h1]` (Hopper `[20, 150, 1, 15]`).
+    pub horizon: [u32; 4],
+    /// Backward path length of `bidirectional` (BMPO); `None`: the forward horizon.
+    pub backward_horizon: Option<u32>,
+    /// Fraction of each SAC batch from `D_env` (0.05).
+    pub real_ratio: f64,
+    /// SAC updates per env step, `G` (Hopper 20).
+    pub updates_per_step: usize,
+    pub rollout: RolloutKind,
+    pub lambda: Lambda,
+    pub bias: BiasEstimate,
+    /// Adaptive-error ε = `epsilon_multiplier` × the `epsilon_quantile` of the one-step
+    /// disagreement on real holdout data (our choice; no published value exists).
+    pub epsilon_quantile: f32,
+    pub epsilon_multiplier: f32,
+    /// BMPO's value weighting of backward start states: `β_eff = min(beta, 10/(max V − min V))`.
+    pub beta: f64,
+    /// Dynamics ensembles: members, elites, hidden widths (Humanoid 4 × 400).
+    pub members: usize,
+    pub elites: usize,
+    pub model_hidden: Vec<usize>,
+    /// Hard cap on stage-1 epochs per round (MBPO: none).
+    pub max_model_epochs: Option<usize>,
+    /// Stage-2 settings (DESIGN §1.3).
+    pub stage2_steps: usize,
+    pub stage2_lr: f64,
+    pub stage2_batch: usize,
+    /// Reverse policy (DESIGN §1.4).
+    pub reverse_hidden: Vec<usize>,
+    /// Refuse to start when `D_model` would need more than this many bytes.
+    pub max_pool_bytes: u64,
+}
+
+impl Default for ModelBasedConfig {
+    fn default() -> Self {
+        Self {
+            model_train_freq: 250,
+            rollout_batch: 100_000,
+            retain_epochs: 1,
+            epoch_length: 1000,
+            horizon: HorizonSchedule::HOPPER.as_array(),
+            backward_horizon: None,
+            real_ratio: 0.05,
+            updates_per_step: 20,
+            rollout: RolloutKind::AdaptiveLength,
+            lambda: Lambda(LambdaSchedule::DECAY),
+            bias: BiasEstimate::Data,
+            epsilon_quantile: 0.9,
+            epsilon_multiplier: 5.0,
+            beta: 1.0,
+            members: 7,
+            elites: 5,
+            model_hidden: vec![200; 4],
+            max_model_epochs: None,
+            stage2_steps: 100,
+            stage2_lr: 1e-4,
+            stage2_batch: 1024,
+            reverse_hidden: vec![256, 256],
+            // 24 GiB machine: leave room for everything else (DESIGN §1.1).
+            max_pool_bytes: 16 << 30,
+        }
+    }
+}
+
+impl ModelBasedConfig {
+    pub fn horizon_schedule(&self) -> Result<HorizonSchedule, ConfigError> {
+        let [e0, e1, h0, h1] = self.horizon;
+        HorizonSchedule::new(e0, e1, h0, h1).map_err(|e| {
+            ConfigError::Invalid(format!("model_based.horizon = {:?}: {e}", self.horizon))
+        })
+    }
+
+    /// The rollout mode at horizon `h` (and ε for adaptive-error).
+    pub fn mode(&self, h: u32, epsilon: f32) -> RolloutMode {
+        match self.rollout {
+            RolloutKind::Forward => RolloutMode::Forward { horizon: h },
+            RolloutKind::Bidirectional => RolloutMode::Bidirectional {
+                forward: h,
+                backward: self.backward_horizon.unwrap_or(h),
+            },
+            RolloutKind::AdaptiveLength => RolloutMode::AdaptiveLength { horizon: h },
+            RolloutKind::AdaptiveError => RolloutMode::AdaptiveError {
+                horizon: h,
+                epsilon,
+            },
+        }
+    }
+
+    /// `D_model`'s capacity: `retain_epochs × epoch_length / model_train_freq × rollout_batch ×`
+    /// the most transitions one start state can give at the largest horizon (DESIGN §1.1).
+    pub fn pool_capacity(&self) -> Result<usize, ConfigError> {
+        let h = self.horizon_schedule()?.max_horizon();
+        let per_start = u64::from(self.mode(h, 0.0).max_transitions());
+        let rounds =
+            (self.retain_epochs * self.epoch_length).div_ceil(self.model_train_freq.max(1));
+        let cap = rounds
+            .saturating_mul(self.rollout_batch as u64)
+            .saturating_mul(per_start);
+        usize::try_from(cap).map_err(|_| {
+            ConfigError::Invalid(format!("model pool of {cap} transitions is too large"))
+        })
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |m: String| Err(ConfigError::Invalid(m));
+        self.horizon_schedule()?;
+        if self.model_train_freq == 0 {
+            return bad("model_based.model_train_freq must be at least 1".into());
+        }
+        if self.epoch_length == 0 {
+            return bad("model_based.epoch_length must be at least 1".into());
+        }
+        if self.rollout_batch == 0 {
+            return bad("model_based.rollout_batch must be at least 1".into());
+        }
+        if !(0.0..=1.0).contains(&self.real_ratio) {
+            return bad(format!(
+                "model_based.real_ratio = {} must lie in [0, 1]",
+                self.real_ratio
+            ));
+        }
+        if self.elites == 0 || self.elites > self.members {
+            return bad(format!(
+                "model_based.elites = {} must lie in 1..={} (members)",
+                self.elites, self.members
+            ));
+        }
+        if self.backward_horizon == Some(0) {
+            return bad("model_based.backward_horizon must be at least 1".into());
+        }
+        if !(0.0..=1.0).contains(&self.epsilon_quantile) || self.epsilon_multiplier.is_nan() || self.epsilon_multiplier < 0.0 {
+            return bad(
+                "model_based.epsilon_quantile must lie in [0, 1] and epsilon_multiplier be ≥ 0"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// A variant of DESIGN §1.6: what its rollout, λ schedule and bias are.
+pub fn variant_defaults(algo: &str) -> Option<(RolloutKind, LambdaSchedule, BiasEstimate)> {
+    Some(match algo {
+        "mbpo" => (
+            RolloutKind::Forward,
+            LambdaSchedule::None,
+            BiasEstimate::Data,
+        ),
+        "bmpo" => (
+            RolloutKind::Bidirectional,
+            LambdaSchedule::None,
+            BiasEstimate::Data,
+        ),
+        "usbpo" => (
+            RolloutKind::Forward,
+            LambdaSchedule::EQUAL,
+            BiasEstimate::Disagreement,
+        ),
+        "dembpo" => (
+            RolloutKind::AdaptiveLength,
+            LambdaSchedule::DECAY,
+            BiasEstimate::Data,
+        ),
+        "dembpo-no-constraint" => (
+            RolloutKind::AdaptiveLength,
+            LambdaSchedule::None,
+            BiasEstimate::Data,
+        ),
+        "dembpo-forward-only" => (
+            RolloutKind::Forward,
+            LambdaSchedule::DECAY,
+            BiasEstimate::Data,
+        ),
+        _ => return None,
+    })
+}
+
+/// The metric columns this learner adds to `progress.csv`.
+const REVERSE_NLL: &str = "model/reverse_nll";
+
+/// `model.csv`: one row per model round.
+pub const MODEL_COLUMNS: [&str; 33] = [
+    "round",
+    "step",
+    "epoch",
+    "rollout/horizon",
+    "model/lambda",
+    "model/epochs",
+    "model/holdout_mse",
+    "model/holdout_nll",
+    "model/bwd_epochs",
+    "model/bwd_holdout_mse",
+    "model/bwd_holdout_nll",
+    "model/stage2_steps",
+    "model/bias_w2_before",
+    "model/bias_w2_after",
+    "model/shift_w2_before",
+    "model/shift_w2_after",
+    "model/bwd_bias_w2_before",
+    "model/bwd_bias_w2_after",
+    "model/bwd_shift_w2_before",
+    "model/bwd_shift_w2_after",
+    "model/reverse_nll",
+    "rollout/epsilon",
+    "rollout/starts",
+    "rollout/forward_count",
+    "rollout/backward_count",
+    "rollout/forward_mean_length",
+    "rollout/backward_mean_length",
+    "rollout/forward_error",
+    "rollout/backward_error",
+    "rollout/terminal",
+    "rollout/backward_fraction",
+    "rollout/pool_size",
+    "rollout/pool_backward_fraction",
+];
+
+/// `timing.csv`: wall-clock seconds per phase since the previous round.
+const TIMING_COLUMNS: [&str; 6] = [
+    "round",
+    "step",
+    "time/model_s",
+    "time/rollout_s",
+    "time/policy_s",
+    "time/other_s",
+];
+
+/// The forward policy for rollouts: the SAC actor, stochastic, in chunks of its workspace.
+struct SacPolicy<'a> {
+    sac: &'a Sac,
+    ws: &'a mut PolicyWorkspace,
+}
+
+impl BatchPolicy for SacPolicy<'_> {
+    fn sample_actions_into(
+        &mut self,
+        states: &[f32],
+        rng: &mut dyn RngCore,
+        actions: &mut [f32],
+    ) -> Result<(), String> {
+        let (o, a) = (self.sac.obs_dim(), self.sac.act_dim());
+        let cap = self.ws.capacity();
+        let n = states.len() / o;
+        for start in (0..n).step_by(cap) {
+            let rows = cap.min(n - start);
+            self.sac
+                .act_with_workspace(
+                    &states[start * o..(start + rows) * o],
+                    ActMode::Stochastic,
+                    rng,
+                    self.ws,
+                    &mut actions[start * a..(start + rows) * a],
+                )
+                .map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+}
+
+/// FIFO bookkeeping of how many transitions in `D_model` came from backward steps.
+#[derive(Default)]
+struct PoolDirections {
+    runs: VecDeque<(usize, bool)>,
+    total: usize,
+    backward: usize,
+}
+
+impl PoolDirections {
+    fn push(&mut self, count: usize, backward: bool, capacity: usize) {
+        if count == 0 {
+            return;
+        }
+        self.runs.push_back((count, backward));
+        self.total += count;
+        if backward {
+            self.backward += count;
+        }
+        while self.total > capacity {
+            let excess = self.total - capacity;
+            let front = self.runs.front_mut().expect("total > 0 means a run");
+            let take = excess.min(front.0);
+            front.0 -= take;
+            self.total -= take;
+            if front.1 {
+                self.backward -= take;
+            }
+            if front.0 == 0 {
+                self.runs.pop_front();
+            }
+        }
+    }
+
+    fn backward_fraction(&self) -> f64 {
+        if self.total == 0 {
+            0.0
+        } else {
+            self.backward as f64 / self.total as f64
+        }
+    }
+}
+
+/// Wall-clock seconds per phase.
+#[derive(Default)]
+struct Timing {
+    model: f64,
+    rollout: f64,
+    policy: f64,
+    last_round: Option<Instant>,
+}
+
+/// The model-based learner.
+pub struct ModelBasedLearner {
+    cfg: ModelBasedConfig,
+    spec: EnvSpec,
+    termination: Termination,
+    init_steps: u64,
+    sac: Sac,
+    forward: DynamicsModel,
+    backward: Option<DynamicsModel>,
+    reverse: Option<ReversePolicy>,
+    horizon: HorizonSchedule,
+    pool_capacity: usize,
+    policy_rng: Xoshiro256PlusPlus,
+    replay_rng: Xoshiro256PlusPlus,
+    model_rng: Xoshiro256PlusPlus,
+    rollout_rng: Xoshiro256PlusPlus,
+    batch: Batch,
+    policy_ws: PolicyWorkspace,
+    scratch: RolloutScratch,
+    round_buffers: RoundBuffers,
+    round: u32,
+    model_log: CsvLog,
+    timing_log: CsvLog,
+    timing: Timing,
+    pool_dirs: PoolDirections,
+    reverse_nll: (f64, u64),
+}
+
+/// Rows of the policy workspace used for rollouts and value estimates.
+const POLICY_CHUNK: usize = 8192;
+
+impl ModelBasedLearner {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        cfg: ModelBasedConfig,
+        sac_cfg: SacConfig,
+        spec: &EnvSpec,
+        termination: Termination,
+        init_steps: u64,
+        seed: u64,
+        gemm: Arc<dyn Gemm<f32>>,
+        run: &RunDir,
+    ) -> Result<Self, TrainError> {
+        cfg.validate()?;
+        let horizon = cfg.horizon_schedule()?;
+        let pool_capacity = cfg.pool_capacity()?;
+        let dims = TransitionDims {
+            obs: spec.obs_dim,
+            act: spec.act_dim,
+        };
+        let bytes = Pool::bytes_for(dims, pool_capacity) as u64;
+        if bytes > cfg.max_pool_bytes {
+            return Err(TrainError::Config(ConfigError::Invalid(format!(
+                "the model pool would need {:.1} GiB ({pool_capacity} transitions of {} floats), more than \
+                 model_based.max_pool_bytes = {:.1} GiB; lower model_based.rollout_batch or the horizon, or use \
+                 the truncated observations of the MBPO presets",
+                bytes as f64 / (1u64 << 30) as f64,
+                2 * spec.obs_dim + spec.act_dim + 2,
+                cfg.max_pool_bytes as f64 / (1u64 << 30) as f64
+            ))));
+        }
+        let mut init_rng = rng_stream(seed, Stream::Init);
+        let sac = Sac::new(
+            spec.obs_dim,
+            spec.act_dim,
+            sac_cfg,
+            gemm.clone(),
+            &mut init_rng,
+        )?;
+        let dyn_cfg = |direction| DynamicsConfig {
+            members: cfg.members,
+            elites: cfg.elites,
+            hidden: cfg.model_hidden.clone(),
+            max_epochs: cfg.max_model_epochs,
+            ..DynamicsConfig::mbpo(direction)
+        };
+        let mut model_rng = rng_stream(seed, Stream::Model);
+        let forward = DynamicsModel::new(
+            dyn_cfg(Direction::Forward),
+            spec.obs_dim,
+            spec.act_dim,
+            gemm.clone(),
+            model_rng.next_u64(),
+        )
+        .map_err(model_error)?;
+        let (backward, reverse) = if cfg.rollout.uses_backward() {
+            let b = DynamicsModel::new(
+                dyn_cfg(Direction::Backward),
+                spec.obs_dim,
+                spec.act_dim,
+                gemm.clone(),
+                model_rng.next_u64(),
+            )
+            .map_err(model_error)?;
+            let r_cfg = ReversePolicyConfig {
+                hidden: cfg.reverse_hidden.clone(),
+                ..ReversePolicyConfig::default()
+            };
+            let r = ReversePolicy::new(r_cfg, spec.obs_dim, spec.act_dim, gemm, &mut init_rng)?;
+            (Some(b), Some(r))
+        } else {
+            (None, None)
+        };
+        let batch = Batch::new(dims, sac.config().batch_size);
+        let policy_ws = sac.policy_workspace(POLICY_CHUNK);
+        Ok(Self {
+            model_log: run.csv("model.csv", &MODEL_COLUMNS)?,
+            timing_log: run.csv("timing.csv", &TIMING_COLUMNS)?,
+            cfg,
+            spec: spec.clone(),
+            termination,
+            init_steps,
+            sac,
+            forward,
+            backward,
+            reverse,
+            horizon,
+            pool_capacity,
+            policy_rng: rng_stream(seed, Stream::Policy),
+            replay_rng: rng_stream(seed, Stream::Replay),
+            model_rng,
+            rollout_rng: rng_stream(seed, Stream::Rollout),
+            batch,
+            policy_ws,
+            scratch: RolloutScratch::default(),
+            round_buffers: RoundBuffers::default(),
+            round: 0,
+            timing: Timing::default(),
+            pool_dirs: PoolDirections::default(),
+            reverse_nll: (0.0, 0),
+        })
+    }
+
+    pub fn sac(&self) -> &Sac {
+        &self.sac
+    }
+    pub fn forward_model(&self) -> &DynamicsModel {
+        &self.forward
+    }
+    pub fn backward_model(&self) -> Option<&DynamicsModel> {
+        self.backward.as_ref()
+    }
+    pub fn reverse_policy(&self) -> Option<&ReversePolicy> {
+        self.reverse.as_ref()
+    }
+    pub fn rounds(&self) -> u32 {
+        self.round
+    }
+
+    /// `n` states drawn uniformly from `D_env`.
+    fn uniform_starts(&mut self, real: &Pool, n: usize) -> Vec<f32> {
+        let o = self.spec.obs_dim;
+        let mut out = Vec::with_capacity(n * o);
+        for _ in 0..n {
+            let i = dembpo_core::random::uniform_index(&mut self.rollout_rng, real.len());
+            out.extend_from_slice(real.get(i).obs);
+        }
+        out
+    }
+
+    /// BMPO's backward start states: candidates drawn uniformly from `D_env`, re-drawn with
+    /// probability ∝ exp(β·V(s)), V the mean of the two critics at the deterministic action π(s),
+    /// β capped at 10 / (max V − min V).
+    fn value_weighted_starts(&mut self, candidates: &[f32]) -> Result<Vec<f32>, TrainError> {
+        let (o, a) = (self.spec.obs_dim, self.spec.act_dim);
+        let n = candidates.len() / o;
+        let values = self.state_values(candidates)?;
+        let (lo, hi) = values
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+                (l.min(v), h.max(v))
+            });
+        let beta = if hi > lo {
+            self.cfg.beta.min(10.0 / (hi - lo))
+        } else {
+            0.0
+        };
+        let weights: Vec<f64> = values.iter().map(|v| (beta * (v - hi)).exp()).collect();
+        let mut cdf = Vec::with_capacity(n);
+        let mut acc = 0.0;
+        for w in &weights {
+            acc += w;
+            cdf.push(acc);
+        }
+        let mut out = Vec::with_capacity(n * o);
+        for _ in 0..n {
+            let u = dembpo_core::random::uniform01(&mut self.rollout_rng) * acc;
+            let i = cdf.partition_point(|c| *c < u).min(n - 1);
+            out.extend_from_slice(&candidates[i * o..(i + 1) * o]);
+        }
+        let _ = a;
+        Ok(out)
+    }
+
+    /// V(s) = mean of the twin critics at (s, tanh μ(s)), for rows of `states`.
+    fn state_values(&mut self, states: &[f32]) -> Result<Vec<f64>, TrainError> {
+        let (o, a) = (self.spec.obs_dim, self.spec.act_dim);
+        let n = states.len() / o;
+        let mut values = Vec::with_capacity(n);
+        let mut act = vec![0.0f32; POLICY_CHUNK * a];
+        let mut sa = vec![0.0f32; POLICY_CHUNK * (o + a)];
+        let critic = self.sac.critic();
+        let mut ws = critic.predict_workspace(POLICY_CHUNK);
+        let mut q = vec![0.0f32; 2 * POLICY_CHUNK];
+        for start in (0..n).step_by(POLICY_CHUNK) {
+            let rows = POLICY_CHUNK.min(n - start);
+            let s = &states[start * o..(start + rows) * o];
+            self.sac.act_with_workspace(
+                s,
+                ActMode::Deterministic,
+                &mut self.policy_rng,
+                &mut self.policy_ws,
+                &mut act[..rows * a],
+            )?;
+            for r in 0..rows {
+                sa[r * (o + a)..r * (o + a) + o].copy_from_slice(&s[r * o..(r + 1) * o]);
+                sa[r * (o + a) + o..(r + 1) * (o + a)].copy_from_slice(&act[r * a..(r + 1) * a]);
+            }
+            critic.predict_with_workspace(&sa[..rows * (o + a)], &mut ws, &mut q[..2 * rows])?;
+            values.extend((0..rows).map(|r| 0.5 * (f64::from(q[r]) + f64::from(q[rows + r]))));
+        }
+        Ok(values)
+    }
+
+    /// Inputs (s, a) from `d^π_{M1}` for stage 2's shift term: half pairs from `D_model`, half
+    /// real states with current-policy actions (for the backward model: s' with reverse-policy
+    /// actions, and D_model's (s', a)).
+    fn shift_inputs(
+        &mut self,
+        replay: &ReplayBuffer,
+        dir: Direction,
+        n: usize,
+    ) -> Result<Vec<f32>, TrainError> {
+        let (o, a) = (self.spec.obs_dim, self.spec.act_dim);
+        let mut out = Vec::with_capacity(n * (o + a));
+        let from_model = if replay.model().is_empty() { 0 } else { n / 2 };
+        for _ in 0..from_model {
+            let t = replay.model().get(dembpo_core::random::uniform_index(
+                &mut self.model_rng,
+                replay.model().len(),
+            ));
+            out.extend_from_slice(if dir == Direction::Forward {
+                t.obs
+            } else {
+                t.next_obs
+            });
+            out.extend_from_slice(t.action);
+        }
+        let rest = n - from_model;
+        let mut states = Vec::with_capacity(rest * o);
+        for _ in 0..rest {
+            let t = replay.real().get(dembpo_core::random::uniform_index(
+                &mut self.model_rng,
+                replay.real().len(),
+            ));
+            states.extend_from_slice(if dir == Direction::Forward {
+                t.obs
+            } else {
+                t.next_obs
+            });
+        }
+        let mut actions = vec![0.0f32; rest * a];
+        match (dir, self.reverse.as_mut()) {
+            (Direction::Backward, Some(reverse)) => {
+                reverse
+                    .sample_actions_into(&states, &mut self.model_rng, &mut actions)
+                    .map_err(policy_error)?;
+            }
+            _ => {
+                let mut p = SacPolicy {
+                    sac: &self.sac,
+                    ws: &mut self.policy_ws,
+                };
+                p.sample_actions_into(&states, &mut self.model_rng, &mut actions)
+                    .map_err(policy_error)?;
+            }
+        }
+        for r in 0..rest {
+            out.extend_from_slice(&states[r * o..(r + 1) * o]);
+            out.extend_from_slice(&actions[r * a..(r + 1) * a]);
+        }
+        Ok(out)
+    }
+
+    /// ε for adaptive-error: the configured quantile of the forward elites' one-step
+    /// disagreement (mean pairwise W2) on up to 2048 real transitions, times the multiplier.
+    fn calibrate_epsilon(&mut self, real: &Pool) -> Result<f32, TrainError> {
+        let (o, a) = (self.spec.obs_dim, self.spec.act_dim);
+        let n = real.len().min(2048);
+        let mut x = Vec::with_capacity(n * (o + a));
+        for _ in 0..n {
+            let t = real.get(dembpo_core::random::uniform_index(
+                &mut self.model_rng,
+                real.len(),
+            ));
+            x.extend_from_slice(t.obs);
+            x.extend_from_slice(t.action);
+        }
+        let model = &self.forward;
+        let (e, d) = (model.config().members, model.targets());
+        let (mut mean, mut logvar) = (vec![0.0; e * n * d], vec![0.0; e * n * d]);
+        model
+            .predict_all_members_into(&x, &mut mean, &mut logvar)
+            .map_err(model_error)?;
+        let elites = model.elites();
+        let (mut em, mut es) = (
+            vec![0.0f32; elites.len() * d],
+            vec![0.0f32; elites.len() * d],
+        );
+        let mut samples = Vec::with_capacity(n);
+        for i in 0..n {
+            for (j, &m) in elites.iter().enumerate() {
+                let base = (m * n + i) * d;
+                em[j * d..(j + 1) * d].copy_from_slice(&mean[base..base + d]);
+                for k in 0..d {
+                    es[j * d + k] = dembpo_core::gaussian::std_from_logvar(logvar[base + k]);
+                }
+            }
+            samples.push(
+                mean_pairwise_w2_diag(&em, &es, d)
+                    .map_err(|e| TrainError::Config(ConfigError::Invalid(format!("{e:?}"))))?,
+            );
+        }
+        calibrate_epsilon(
+            &mut samples,
+            self.cfg.epsilon_quantile,
+            self.cfg.epsilon_multiplier,
+        )
+        .map_err(|e| TrainError::Config(ConfigError::Invalid(format!("ε calibration: {e}"))))
+    }
+
+    /// One model round at env step `step` (DESIGN §1.1–1.5).
+    fn model_round(&mut self, step: u64, replay: &mut ReplayBuffer) -> Result<(), TrainError> {
+        let t0 = Instant::now();
+        let real = replay.real();
+        let data = Transitions {
+            obs: real.observations(),
+            actions: real.actions(),
+            rewards: real.rewards(),
+            next_obs: real.next_observations(),
+            obs_dim: self.spec.obs_dim,
+            act_dim: self.spec.act_dim,
+        };
+        let t = self.round;
+        let schedule = self.cfg.lambda.0;
+        let stage2 = schedule.runs_stage2(t);
+        // 1. M1: the ensembles as they were before this round's stage 1.
+        let m1_forward = stage2.then(|| self.forward.clone());
+        let m1_backward = if stage2 { self.backward.clone() } else { None };
+        // 2. Stage 1 (maximum likelihood) for both directions.
+        let fwd_report = self.forward.train(&data).map_err(model_error)?;
+        let bwd_report = match self.backward.as_mut() {
+            Some(b) => Some(b.train(&data).map_err(model_error)?),
+            None => None,
+        };
+        // 3. Stage 2 from the second round on.
+        let lambda = schedule.lambda(t);
+        let stage2_cfg = Stage2Config {
+            max_steps: self.cfg.stage2_steps,
+            lr: self.cfg.stage2_lr,
+            batch: self.cfg.stage2_batch,
+            bias: self.cfg.bias,
+            ..Stage2Config::default()
+        };
+        let shift_rows = 2 * stage2_cfg.holdout_rows + 10 * stage2_cfg.batch;
+        let mut fwd_stage2 = None;
+        let mut bwd_stage2 = None;
+        if let (true, Some(lambda), Some(m1)) = (stage2, lambda, m1_forward.as_ref()) {
+            let shift = self.shift_inputs(replay, Direction::Forward, shift_rows)?;
+            let mut rng = Xoshiro256PlusPlus::from_rng_stream(&mut self.model_rng);
+            fwd_stage2 = Some(
+                stage2_update(
+                    &mut self.forward,
+                    m1,
+                    lambda,
+                    &data,
+                    &shift,
+                    &stage2_cfg,
+                    &mut rng,
+                )
+                .map_err(stage2_error)?,
+            );
+            if let Some(m1b) = m1_backward.as_ref() {
+                let shift = self.shift_inputs(replay, Direction::Backward, shift_rows)?;
+                let b = self
+                    .backward
+                    .as_mut()
+                    .expect("backward M1 implies a backward model");
+                bwd_stage2 = Some(
+                    stage2_update(b, m1b, lambda, &data, &shift, &stage2_cfg, &mut rng)
+                        .map_err(stage2_error)?,
+                );
+            }
+        }
+        let t1 = Instant::now();
+        self.timing.model += (t1 - t0).as_secs_f64();
+
+        // 4. Rollouts into D_model.
+        let epoch = step / self.cfg.epoch_length;
+        let h = self
+            .horizon
+            .horizon(u32::try_from(epoch).unwrap_or(u32::MAX));
+        let epsilon = if self.cfg.rollout == RolloutKind::AdaptiveError {
+            self.calibrate_epsilon(replay.real())?
+        } else {
+            0.0
+        };
+        let mode = self.cfg.mode(h, epsilon);
+        let n = self.cfg.rollout_batch;
+        let starts = self.uniform_starts(replay.real(), n);
+        let backward_starts = match self.cfg.rollout {
+            RolloutKind::Bidirectional => {
+                let candidates = self.uniform_starts(replay.real(), n);
+                self.value_weighted_starts(&candidates)?
+            }
+            _ => Vec::new(),
+        };
+        let start_backward: &[f32] = match self.cfg.rollout {
+            RolloutKind::Forward => &[],
+            RolloutKind::Bidirectional => &backward_starts,
+            RolloutKind::AdaptiveLength | RolloutKind::AdaptiveError => &starts,
+        };
+        let mut counts = [0usize; 2];
+        let model_pool = replay.model_mut();
+        let mut push_error = None;
+        let mut sink = |tr: &ModelTransition<'_>| {
+            counts[tr.direction as usize] += 1;
+            if let Err(e) = model_pool.push(Transition {
+                obs: tr.state,
+                action: tr.action,
+                reward: tr.reward,
+                next_obs: tr.next_state,
+                terminated: tr.done,
+            }) {
+                push_error.get_or_insert(e);
+            }
+        };
+        let mut policy = SacPolicy {
+            sac: &self.sac,
+            ws: &mut self.policy_ws,
+        };
+        let mut model = GemmRolloutModel {
+            forward: &self.forward,
+            backward: self.backward.as_ref(),
+            policy: &mut policy,
+            reverse_policy: self.reverse.as_mut().map(|r| r as &mut dyn BatchPolicy),
+            scratch: &mut self.scratch,
+        };
+        let stats = rollout_round(
+            mode,
+            &mut model,
+            self.termination,
+            &starts,
+            start_backward,
+            &mut self.rollout_rng,
+            &mut self.round_buffers,
+            &mut sink,
+        )
+        .map_err(|e| TrainError::Config(ConfigError::Invalid(format!("rollout: {e}"))))?;
+        if let Some(e) = push_error {
+            return Err(e.into());
+        }
+        // Interleaved per round in the pool; the FIFO bookkeeping only needs the counts.
+        self.pool_dirs.push(counts[0], false, self.pool_capacity);
+        self.pool_dirs.push(counts[1], true, self.pool_capacity);
+        let paths = self.round_buffers.paths();
+        let per_dir = |d: Direction| {
+            let (mut k, mut len, mut err) = (0usize, 0u64, 0.0f64);
+            for p in paths {
+                let kept = p.kept(d);
+                if kept > 0 {
+                    k += 1;
+                    len += u64::from(kept);
+                    err += f64::from(p.accumulated_error(d));
+                }
+            }
+            if k == 0 {
+                (f64::NAN, f64::NAN)
+            } else {
+                (len as f64 / k as f64, err / k as f64)
+            }
+        };
+        let (fwd_len, fwd_err) = per_dir(Direction::Forward);
+        let (bwd_len, bwd_err) = per_dir(Direction::Backward);
+        let t2 = Instant::now();
+        self.timing.rollout += (t2 - t1).as_secs_f64();
+
+        // 5. model.csv
+        let total = (counts[0] + counts[1]).max(1) as f64;
+        let s2 = |r: &Option<Stage2Report>, f: fn(&Stage2Report) -> f64| r.as_ref().map(f);
+        let rev_nll = if self.reverse_nll.1 > 0 {
+            Some(self.reverse_nll.0 / self.reverse_nll.1 as f64)
+        } else {
+            None
+        };
+        self.reverse_nll = (0.0, 0);
+        let bwd = |f: fn(&TrainReport) -> f64| bwd_report.as_ref().map(f);
+        let row = [
+            Cell::Int(u64::from(t)),
+            Cell::Int(step),
+            Cell::Int(epoch),
+            Cell::Int(u64::from(h)),
+            Cell::from(lambda.filter(|_| stage2)),
+            Cell::Int(fwd_report.epochs as u64),
+            Cell::Float(fwd_report.elite_mse()),
+            Cell::Float(fwd_report.elite_nll()),
+            Cell::from(bwd(|r| r.epochs as f64)),
+            Cell::from(bwd(TrainReport::elite_mse)),
+            Cell::from(bwd(TrainReport::elite_nll)),
+            Cell::from(s2(&fwd_stage2, |r| r.steps as f64)),
+            Cell::from(s2(&fwd_stage2, |r| r.bias_before)),
+            Cell::from(s2(&fwd_stage2, |r| r.bias_after)),
+            Cell::from(s2(&fwd_stage2, |r| r.shift_before)),
+            Cell::from(s2(&fwd_stage2, |r| r.shift_after)),
+            Cell::from(s2(&bwd_stage2, |r| r.bias_before)),
+            Cell::from(s2(&bwd_stage2, |r| r.bias_after)),
+            Cell::from(s2(&bwd_stage2, |r| r.shift_before)),
+            Cell::from(s2(&bwd_stage2, |r| r.shift_after)),
+            Cell::from(rev_nll),
+            Cell::from(
+                (self.cfg.rollout == RolloutKind::AdaptiveError).then_some(f64::from(epsilon)),
+            ),
+            Cell::Int(n as u64),
+            Cell::Int(counts[0] as u64),
+            Cell::Int(counts[1] as u64),
+            Cell::Float(fwd_len),
+            Cell::Float(bwd_len),
+            Cell::Float(fwd_err),
+            Cell::Float(bwd_err),
+            Cell::Int(stats.terminal),
+            Cell::Float(counts[1] as f64 / total),
+            Cell::Int(replay.model().len() as u64),
+            Cell::Float(self.pool_dirs.backward_fraction()),
+        ];
+        self.model_log.write_row(&row)?;
+        let since = self
+            .timing
+            .last_round
+            .map_or(0.0, |l| l.elapsed().as_secs_f64());
+        let other = (since - self.timing.model - self.timing.rollout - self.timing.policy).max(0.0);
+        self.timing_log.write_row(&[
+            Cell::Int(u64::from(t)),
+            Cell::Int(step),
+            Cell::Float(self.timing.model),
+            Cell::Float(self.timing.rollout),
+            Cell::Float(self.timing.policy),
+            Cell::Float(other),
+        ])?;
+        self.timing = Timing {
+            last_round: Some(Instant::now()),
+            ..Timing::default()
+        };
+        self.round += 1;
+        Ok(())
+    }
+}
+
+fn model_error(e: crate::model::dynamics::DynamicsError) -> TrainError {
+    match e {
+        crate::model::dynamics::DynamicsError::Nn(n) => TrainError::Nn(n),
+        other => TrainError::Config(ConfigError::Invalid(format!("dynamics model: {other}"))),
+    }
+}
+
+fn stage2_error(e: crate::model::stage2::Stage2Error) -> TrainError {
+    match e {
+        crate::model::stage2::Stage2Error::Nn(n) => TrainError::Nn(n),
+        other => TrainError::Config(ConfigError::Invalid(format!("stage 2: {other}"))),
+    }
+}
+
+fn policy_error(e: String) -> TrainError {
+    TrainError::Nn(NnError::Layout(Box::leak(e.into_boxed_str())))
+}
+
+/// A seeded child stream, so one phase's draws never shift another's.
+trait FromRngStream {
+    fn from_rng_stream(parent: &mut Xoshiro256PlusPlus) -> Self;
+}
+
+impl FromRngStream for Xoshiro256PlusPlus {
+    fn from_rng_stream(parent: &mut Xoshiro256PlusPlus) -> Self {
+        use rand::SeedableRng;
+        Xoshiro256PlusPlus::seed_from_u64(parent.next_u64())
+    }
+}
+
+impl Learner for ModelBasedLearner {
+    fn metric_names(&self) -> Vec<&'static str> {
+        let mut names = UpdateStats::METRIC_NAMES.to_vec();
+        if self.reverse.is_some() {
+            names.push(REVERSE_NLL);
+        }
+        names
+    }
+
+    fn model_pool_capacity(&self) -> usize {
+        self.pool_capacity
+    }
+
+    fn explore_into(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), TrainError> {
+        Ok(self
+            .sac
+            .act_into(obs, ActMode::Stochastic, &mut self.policy_rng, action)?)
+    }
+
+    fn exploit_into(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), TrainError> {
+        Ok(self
+            .sac
+            .act_into(obs, ActMode::Deterministic, &mut self.policy_rng, action)?)
+    }
+
+    fn after_step(
+        &mut self,
+        step: u64,
+        replay: &mut ReplayBuffer,
+        metrics: &mut Metrics,
+    ) -> Result<(), TrainError> {
+        if self.timing.last_round.is_none() {
+            self.timing.last_round = Some(Instant::now());
+        }
+        // 1. The reverse policy learns which action led into each recent real state.
+        if let Some(reverse) = self.reverse.as_mut() {
+            let real = replay.real();
+            let nll = reverse.train_step(real.len(), &mut self.model_rng, |i, s_next, a| {
+                let t = real.get(i);
+                s_next.copy_from_slice(t.next_obs);
+                a.copy_from_slice(t.action);
+            })?;
+            if nll.is_finite() {
+                metrics.add(REVERSE_NLL, nll);
+                self.reverse_nll.0 += nll;
+                self.reverse_nll.1 += 1;
+            }
+        }
+        // NOTE: nothing is learned before the random steps are in the buffer (as SAC).
+        let init = self.init_steps.max(1);
+        if step < init {
+            return Ok(());
+        }
+        // 2. A model round every model_train_freq steps, the first right after the random steps.
+        if (step - init).is_multiple_of(self.cfg.model_train_freq) {
+            self.model_round(step, replay)?;
+        }
+        // 3. G policy updates on mixed batches.
+        let t0 = Instant::now();
+        let rows = self.sac.config().batch_size;
+        for _ in 0..self.cfg.updates_per_step {
+            replay.sample_mixed_into(
+                &mut self.replay_rng,
+                rows,
+                self.cfg.real_ratio,
+                &mut self.batch,
+            )?;
+            let stats = self
+                .sac
+                .update_with_batch(&self.batch, &mut self.policy_rng)?;
+            metrics.add_all(&stats.metrics());
+        }
+        self.timing.policy += t0.elapsed().as_secs_f64();
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lambda_strings() {
+        for s in ["decay", "inverted", "none", "constant:0.5", "constant:1"] {
+            assert_eq!(String::from(Lambda::parse(s).unwrap()), s);
+        }
+        assert_eq!(
+            Lambda::parse("constant:0.5").unwrap().0,
+            LambdaSchedule::EQUAL
+        );
+        let e = Lambda::parse("constant:2").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "unknown λ schedule 'constant:2'; valid: decay, constant:C (0 ≤ C ≤ 1), inverted, none"
+        );
+        assert!(Lambda::parse("linear").is_err());
+    }
+
+    #[test]
+    fn pool_capacity_follows_design() {
+        // Hopper: 1 × 1000/250 × 100 000 × 15 = 6 M transitions.
+        let cfg = ModelBasedConfig {
+            rollout: RolloutKind::Forward,
+            ..ModelBasedConfig::default()
+        };
+        assert_eq!(cfg.pool_capacity().unwrap(), 6_000_000);
+        let bi = ModelBasedConfig {
+            rollout: RolloutKind::Bidirectional,
+            backward_horizon: Some(5),
+            ..cfg.clone()
+        };
+        assert_eq!(bi.pool_capacity().unwrap(), 4 * 100_000 * 20);
+    }
+
+    #[test]
+    fn pool_directions_evict_oldest_first() {
+        let mut p = PoolDirections::default();
+        p.push(6, false, 10);
+        p.push(4, true, 10);
+        assert_eq!(p.backward_fraction(), 0.4);
+        p.push(5, true, 10); // evicts 5 forward
+        assert_eq!((p.total, p.backward), (10, 9));
+        p.push(10, false, 10);
+        assert_eq!(p.backward_fraction(), 0.0);
+    }
+
+    #[test]
+    fn variants_follow_design() {
+        assert_eq!(variant_defaults("mbpo").unwrap().0, RolloutKind::Forward);
+        assert_eq!(variant_defaults("bmpo").unwrap().1, LambdaSchedule::None);
+        assert_eq!(
+            variant_defaults("usbpo").unwrap(),
+            (
+                RolloutKind::Forward,
+                LambdaSchedule::EQUAL,
+                BiasEstimate::Disagreement
+            )
+        );
+        assert_eq!(
+            variant_defaults("dembpo-forward-only").unwrap().1,
+            LambdaSchedule::DECAY
+        );
+        assert!(variant_defaults("sac").is_none());
+    }
+
+    #[test]
+    fn bad_settings_are_errors() {
+        let bad = |c: ModelBasedConfig| c.validate().unwrap_err().to_string();
+        assert_eq!(
+            bad(ModelBasedConfig {
+                real_ratio: 1.5,
+                ..Default::default()
+            }),
+            "model_based.real_ratio = 1.5 must lie in [0, 1]"
+        );
+        assert_eq!(
+            bad(ModelBasedConfig {
+                elites: 8,
+                ..Default::default()
+            }),
+            "model_based.elites = 8 must lie in 1..=7 (members)"
+        );
+        assert!(
+            bad(ModelBasedConfig {
+                horizon: [20, 150, 0, 15],
+                ..Default::default()
+            })
+            .contains("horizon")
+        );
+        assert!(
+            bad(ModelBasedConfig {
+                horizon: [150, 20, 1, 15],
+                ..Default::default()
+            })
+            .contains("horizon")
+        );
+        assert_eq!(
+            bad(ModelBasedConfig {
+                model_train_freq: 0,
+                ..Default::default()
+            }),
+            "model_based.model_train_freq must be at least 1"
+        );
+    }
+}
