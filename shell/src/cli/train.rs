@@ -30,6 +30,13 @@ pub struct TrainArgs {
     /// Seed of every random stream of the run (default 0).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// λ schedule of stage 2 (model-based algorithms): decay, constant:C, inverted or none.
+    #[arg(long)]
+    pub lambda: Option<String>,
+    /// Rollout mode (model-based algorithms): forward, bidirectional, adaptive-length or
+    /// adaptive-error.
+    #[arg(long)]
+    pub rollout: Option<String>,
     /// A TOML configuration (e.g. a run folder's config.toml, or one of configs/).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -67,6 +74,20 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     }
     if let Some(seed) = args.seed {
         sets.push(format!("seed={seed}"));
+    }
+    if let Some(lambda) = &args.lambda {
+        dembpo::rl::model_based::Lambda::parse(lambda).map_err(config_error)?;
+        sets.push(format!(
+            "model_based.lambda={}",
+            toml::Value::String(lambda.clone())
+        ));
+    }
+    if let Some(rollout) = &args.rollout {
+        dembpo::rl::model_based::RolloutKind::parse(rollout).map_err(config_error)?;
+        sets.push(format!(
+            "model_based.rollout={}",
+            toml::Value::String(rollout.clone())
+        ));
     }
     sets.extend(args.sets.iter().cloned());
     let mut config = match &args.config {

@@ -267,7 +267,10 @@ impl ModelBasedConfig {
         if self.backward_horizon == Some(0) {
             return bad("model_based.backward_horizon must be at least 1".into());
         }
-        if !(0.0..=1.0).contains(&self.epsilon_quantile) || self.epsilon_multiplier.is_nan() || self.epsilon_multiplier < 0.0 {
+        if !(0.0..=1.0).contains(&self.epsilon_quantile)
+            || self.epsilon_multiplier.is_nan()
+            || self.epsilon_multiplier < 0.0
+        {
             return bad(
                 "model_based.epsilon_quantile must lie in [0, 1] and epsilon_multiplier be ≥ 0"
                     .into(),
