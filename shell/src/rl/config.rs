@@ -118,6 +118,9 @@ pub struct LoopConfig {
     /// Capacity of the real replay pool `D_env` (SAC paper, Table 1: 10⁶; SB3 `buffer_size`).
     /// The pool is allocated at `min(buffer_size, steps)`: it never holds more than that.
     pub buffer_size: usize,
+    /// Stop early once an evaluation's mean return reaches this (none by default): for tests
+    /// and sweeps that only ask "how many steps to solve it".
+    pub stop_at_return: Option<f64>,
 }
 
 impl Default for LoopConfig {
@@ -128,6 +131,7 @@ impl Default for LoopConfig {
             eval_interval: 5_000,
             eval_episodes: 10,
             buffer_size: 1_000_000,
+            stop_at_return: None,
         }
     }
 }

@@ -398,6 +398,7 @@ pub const EPISODE_COLUMNS: [&str; 5] = [
 /// What a finished run reports.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Summary {
+    /// Env steps taken (fewer than configured when `stop_at_return` ended the run).
     pub steps: u64,
     pub episodes: u64,
     /// `(step, mean return)` of every evaluation.
@@ -480,6 +481,7 @@ pub fn train_with_learner(
     let mut evals = Vec::new();
     let start = Instant::now();
     bar.set_length(config.steps);
+    let mut steps_done = config.steps;
     for step in 1..=config.steps {
         // 1. random actions first, then the learner's (both normalised to [−1, 1])
         if step <= config.train.init_steps {
@@ -542,6 +544,14 @@ pub fn train_with_learner(
             ])?;
             evals.push((step, e.mean));
             bar.set_message(format!("eval {:.1} @ {step}", e.mean));
+            if config
+                .train
+                .stop_at_return
+                .is_some_and(|target| e.mean >= target)
+            {
+                steps_done = step;
+                break;
+            }
         }
         if step % 64 == 0 || step == config.steps {
             bar.set_position(step);
@@ -549,7 +559,7 @@ pub fn train_with_learner(
     }
     bar.finish_and_clear();
     Ok(Summary {
-        steps: config.steps,
+        steps: steps_done,
         episodes: episode,
         evals,
         seconds: start.elapsed().as_secs_f64(),
