@@ -16,8 +16,8 @@ use dembpo::nn::tanh_gaussian::{
     TanhGaussianWorkspace, backward_with_workspace, sample_with_workspace,
 };
 use dembpo::nn::{
-    Activation, Adam, AdamConfig, Backward, GaussianHead, Gemm, MatrixMultiply, MeanSquash, Mlp,
-    MlpSpec, Standardizer,
+    Activation, Adam, AdamConfig, Backward, GaussianHead, Gemm, MeanSquash, Mlp, MlpSpec,
+    Standardizer,
 };
 use dembpo_core::Direction;
 use dembpo_core::gaussian::{REVERSE_LOGVAR_MAX, REVERSE_LOGVAR_MIN};
@@ -36,7 +36,7 @@ const W: usize = 256;
 const E: usize = 7;
 
 fn gemm() -> Arc<dyn Gemm<f32>> {
-    Arc::new(MatrixMultiply::new(DEFAULT_THREADS).unwrap())
+    dembpo::nn::gemm::default_f32(DEFAULT_THREADS).unwrap()
 }
 
 fn random(n: usize, scale: f64, rng: &mut Xoshiro256PlusPlus) -> Vec<f32> {

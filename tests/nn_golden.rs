@@ -85,13 +85,10 @@ where
     Arc::new(MatrixMultiply::new(dembpo::nn::gemm::DEFAULT_THREADS).unwrap())
 }
 
-fn mlp_after_five_steps<T: Scalar>(fx: &Fixture) -> f64
-where
-    MatrixMultiply: Gemm<T>,
-{
+fn mlp_after_five_steps<T: Scalar>(fx: &Fixture, gemm: Arc<dyn Gemm<T>>) -> f64 {
     let spec = MlpSpec::plain(5, &[16, 16], 3, Activation::Relu).with_weight_decay(&[MLP_DECAY; 3]);
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
-    let mut mlp = Mlp::<T>::new(spec, gemm(), &mut rng).unwrap();
+    let mut mlp = Mlp::<T>::new(spec, gemm, &mut rng).unwrap();
     fx.load_params("mlp.init", mlp.params_mut());
     let mut adam = Adam::new(AdamConfig::with_lr(LR), mlp.params());
     let mut ws = mlp.workspace(8);
@@ -111,10 +108,7 @@ where
     fx.max_diff("mlp.final", mlp.params())
 }
 
-fn ensemble_after_five_steps<T: Scalar>(fx: &Fixture) -> f64
-where
-    MatrixMultiply: Gemm<T>,
-{
+fn ensemble_after_five_steps<T: Scalar>(fx: &Fixture, gemm: Arc<dyn Gemm<T>>) -> f64 {
     let spec = EnsembleSpec {
         members: 3,
         inputs: 4,
@@ -124,7 +118,7 @@ where
         weight_decay: ENSEMBLE_DECAY.to_vec(),
     };
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
-    let mut ens = GaussianEnsemble::<T>::new(&spec, gemm(), &mut rng).unwrap();
+    let mut ens = GaussianEnsemble::<T>::new(&spec, gemm, &mut rng).unwrap();
     fx.load_params("ens.init", ens.params_mut());
     let mut adam = Adam::new(AdamConfig::with_lr(LR), ens.params());
     let mut ws = ens.workspace(6);
@@ -142,18 +136,30 @@ where
 #[test]
 fn f32_matches_pytorch_after_five_adam_steps() {
     let fx = Fixture::load("f32");
-    let mlp = mlp_after_five_steps::<f32>(&fx);
-    let ens = ensemble_after_five_steps::<f32>(&fx);
-    eprintln!("f32 vs PyTorch: MLP {mlp:e}, ensemble {ens:e}");
-    assert!(mlp <= 1e-5, "MLP differs from PyTorch by {mlp:e}");
-    assert!(ens <= 1e-5, "ensemble differs from PyTorch by {ens:e}");
+    let backends: [(&str, Arc<dyn Gemm<f32>>); 2] = [
+        ("matrixmultiply", gemm::<f32>()),
+        (
+            "default",
+            dembpo::nn::gemm::default_f32(dembpo::nn::gemm::DEFAULT_THREADS).unwrap(),
+        ),
+    ];
+    for (name, backend) in backends {
+        let mlp = mlp_after_five_steps::<f32>(&fx, backend.clone());
+        let ens = ensemble_after_five_steps::<f32>(&fx, backend);
+        eprintln!("f32 ({name}) vs PyTorch: MLP {mlp:e}, ensemble {ens:e}");
+        assert!(mlp <= 1e-5, "{name}: MLP differs from PyTorch by {mlp:e}");
+        assert!(
+            ens <= 1e-5,
+            "{name}: ensemble differs from PyTorch by {ens:e}"
+        );
+    }
 }
 
 #[test]
 fn f64_matches_pytorch_after_five_adam_steps() {
     let fx = Fixture::load("f64");
-    let mlp = mlp_after_five_steps::<f64>(&fx);
-    let ens = ensemble_after_five_steps::<f64>(&fx);
+    let mlp = mlp_after_five_steps::<f64>(&fx, gemm::<f64>());
+    let ens = ensemble_after_five_steps::<f64>(&fx, gemm::<f64>());
     eprintln!("f64 vs PyTorch: MLP {mlp:e}, ensemble {ens:e}");
     assert!(mlp <= 1e-12, "MLP differs from PyTorch by {mlp:e}");
     assert!(ens <= 1e-12, "ensemble differs from PyTorch by {ens:e}");

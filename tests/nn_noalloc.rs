@@ -3,6 +3,8 @@
 //!
 //! - Over an allocation-free GEMM ([`ReferenceGemm`]) the steps allocate nothing at all: the
 //!   engine's own code (layers, heads, losses, Adam, inference) is allocation-free.
+//! - Over the default backend ([`Avx512Gemm`], packing buffer sized once, persistent pool)
+//!   neither, after the first (warm-up) step.
 //! - Over `matrixmultiply`, which allocates its packing buffer inside every call (matrixmultiply
 //!   0.3.11 `gemm.rs`, `make_packing_buffer`), a step allocates at most once per GEMM call and
 //!   nowhere else; a backend with preallocated packing (BLAS, or our own kernel) removes those.
@@ -15,6 +17,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use dembpo::nn::ensemble::{EnsembleSpec, GaussianEnsemble};
 use dembpo::nn::gemm::DEFAULT_THREADS;
+use dembpo::nn::gemm_avx512::Avx512Gemm;
 use dembpo::nn::init::fill_uniform;
 use dembpo::nn::loss::mse_with_grad;
 use dembpo::nn::tanh_gaussian::{
@@ -192,6 +195,14 @@ fn training_steps_do_not_allocate() {
     for (what, allocs, calls) in steps(Arc::new(CountingGemm(ReferenceGemm, AtomicUsize::new(0)))) {
         eprintln!("{what} over ReferenceGemm: {allocs} allocations, {calls} GEMM calls");
         assert!(calls > 0);
+        assert_eq!(allocs, 0, "{what} allocated {allocs} times");
+    }
+    let fast = Avx512Gemm::new(
+        DEFAULT_THREADS,
+        MatrixMultiply::new(DEFAULT_THREADS).unwrap(),
+    );
+    for (what, allocs, calls) in steps(Arc::new(CountingGemm(fast, AtomicUsize::new(0)))) {
+        eprintln!("{what} over the AVX-512 backend: {allocs} allocations, {calls} GEMM calls");
         assert_eq!(allocs, 0, "{what} allocated {allocs} times");
     }
     let mm = MatrixMultiply::new(DEFAULT_THREADS).unwrap();

@@ -6,7 +6,7 @@
 //! layers express `X·Wᵀ`, `dYᵀ·X` and `dY·W` without copying.
 
 use std::fmt::Debug;
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 use super::error::NnError;
 use super::scalar::Scalar;
@@ -288,6 +288,16 @@ impl Gemm<f64> for MatrixMultiply {
             );
         }
     }
+}
+
+/// The engine's default `f32` backend on `threads` threads: the allocation-free AVX-512 kernel
+/// ([`super::gemm_avx512::Avx512Gemm`]), which hands what it does not cover (no AVX-512, a
+/// column-strided C) to [`MatrixMultiply`].
+pub fn default_f32(threads: usize) -> Result<Arc<dyn Gemm<f32>>, NnError> {
+    let fallback = MatrixMultiply::new(threads)?;
+    Ok(Arc::new(super::gemm_avx512::Avx512Gemm::new(
+        threads, fallback,
+    )))
 }
 
 /// A plain triple loop: the reference the fast backends are tested against, and an

@@ -1,0 +1,355 @@
+//! An AVX-512 sgemm for the engine's shapes (k, n ≤ a few hundred; m from 1 to 512 rows per
+//! call), behind the [`Gemm`] trait. It exists because `matrixmultiply` allocates its packing
+//! buffers on every call (so a training step would allocate) and because the engine's products
+//! are small enough that packing, threading and edge handling dominate (DESIGN §3).
+//!
+//! Scheme: B is packed into panels of [`NR`] = 32 columns (`[panel][k][32]`, zero-padded) into
+//! a buffer that is sized once and reused; A is read in place (each of the [`MR`] = 8 rows of a
+//! micro-tile is broadcast from its own stream, so A needs no packing whatever its strides);
+//! the micro-kernel keeps an 8×32 tile of C in 16 ZMM registers. Packing and tiles are split
+//! over a persistent [`Pool`] (row blocks, or panels when there are few rows). Anything it does
+//! not cover — no AVX-512, a C that is not row-major — goes to `matrixmultiply`.
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+use std::sync::Mutex;
+
+use super::gemm::{Gemm, MatMut, MatRef, MatrixMultiply};
+use super::pool::Pool;
+
+/// Rows of a micro-tile.
+pub const MR: usize = 8;
+/// Columns of a micro-tile (two ZMM registers of f32).
+pub const NR: usize = 32;
+/// Products below this many multiply-adds run on the calling thread alone (waking a worker
+/// costs ~1–5 µs, about 2¹⁶ multiply-adds at this machine's per-core rate).
+const PARALLEL_MACS: usize = 1 << 17;
+
+/// The AVX-512 backend with `threads` threads (the caller plus `threads − 1` workers).
+pub struct Avx512Gemm {
+    pool: Pool,
+    packed: Mutex<Vec<f32>>,
+    fallback: MatrixMultiply,
+    avx512: bool,
+}
+
+impl std::fmt::Debug for Avx512Gemm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Avx512Gemm")
+            .field("threads", &self.pool.threads())
+            .field("avx512", &self.avx512)
+            .finish()
+    }
+}
+
+impl Avx512Gemm {
+    /// A backend on `threads` threads; `fallback` serves shapes and CPUs this kernel does not.
+    pub fn new(threads: usize, fallback: MatrixMultiply) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        let avx512 = std::is_x86_feature_detected!("avx512f");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx512 = false;
+        Self {
+            pool: Pool::new(threads),
+            packed: Mutex::new(Vec::new()),
+            fallback,
+            avx512,
+        }
+    }
+
+    /// Whether this CPU runs the AVX-512 kernel (otherwise every call goes to the fallback).
+    pub fn uses_avx512(&self) -> bool {
+        self.avx512
+    }
+}
+
+/// Raw views of one product, shared by the pool's threads.
+#[derive(Clone, Copy)]
+struct Problem {
+    k: usize,
+    n: usize,
+    alpha: f32,
+    beta: f32,
+    a: *const f32,
+    rsa: usize,
+    csa: usize,
+    b: *const f32,
+    rsb: usize,
+    csb: usize,
+    c: *mut f32,
+    rsc: usize,
+    packed: *mut f32,
+}
+
+// SAFETY: the pointers come from borrows that outlive the pool call; threads write disjoint
+// parts of `packed` (one panel each) and of `c` (one tile each).
+unsafe impl Sync for Problem {}
+
+impl Problem {
+    /// Packs panel `p` of B (`k × 32`, zero-padded past `n`).
+    ///
+    /// # Safety
+    /// `packed` has room for `panels · k · 32` floats and B's view is in bounds.
+    unsafe fn pack_panel(&self, p: usize) {
+        let j0 = p * NR;
+        let cols = NR.min(self.n - j0);
+        let dst = unsafe { self.packed.add(p * self.k * NR) };
+        for kk in 0..self.k {
+            let row = unsafe { dst.add(kk * NR) };
+            let src = unsafe { self.b.add(kk * self.rsb + j0 * self.csb) };
+            for j in 0..NR {
+                let v = if j < cols {
+                    unsafe { *src.add(j * self.csb) }
+                } else {
+                    0.0
+                };
+                unsafe { *row.add(j) = v };
+            }
+        }
+    }
+
+    /// Computes the tiles of rows `rows` × panels `panels` of C.
+    ///
+    /// # Safety
+    /// As [`Problem::pack_panel`], with the panels packed, and the CPU supports AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn tiles(&self, rows: std::ops::Range<usize>, panels: std::ops::Range<usize>) {
+        for p in panels {
+            let j0 = p * NR;
+            let cols = NR.min(self.n - j0);
+            let bp = unsafe { self.packed.add(p * self.k * NR) };
+            let mut i = rows.start;
+            while i < rows.end {
+                let mr = MR.min(rows.end - i);
+                let a = unsafe { self.a.add(i * self.rsa) };
+                let c = unsafe { self.c.add(i * self.rsc + j0) };
+                unsafe {
+                    match mr {
+                        8 => micro::<8>(self, a, bp, c, cols),
+                        7 => micro::<7>(self, a, bp, c, cols),
+                        6 => micro::<6>(self, a, bp, c, cols),
+                        5 => micro::<5>(self, a, bp, c, cols),
+                        4 => micro::<4>(self, a, bp, c, cols),
+                        3 => micro::<3>(self, a, bp, c, cols),
+                        2 => micro::<2>(self, a, bp, c, cols),
+                        _ => micro::<1>(self, a, bp, c, cols),
+                    }
+                }
+                i += mr;
+            }
+        }
+    }
+}
+
+/// One `M × 32` tile: `C ← α·A_tile·B_panel + β·C`, storing only `cols` columns.
+///
+/// # Safety
+/// `a` points at the tile's first row of A, `bp` at a packed `k × 32` panel, `c` at the tile's
+/// first element of C; the CPU supports AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn micro<const M: usize>(
+    pr: &Problem,
+    a: *const f32,
+    bp: *const f32,
+    c: *mut f32,
+    cols: usize,
+) {
+    let mut acc = [[_mm512_setzero_ps(); 2]; M];
+    let (rsa, csa) = (pr.rsa, pr.csa);
+    for kk in 0..pr.k {
+        let (b0, b1) = unsafe {
+            (
+                _mm512_loadu_ps(bp.add(kk * NR)),
+                _mm512_loadu_ps(bp.add(kk * NR + 16)),
+            )
+        };
+        for (r, acc_r) in acc.iter_mut().enumerate() {
+            let av = _mm512_set1_ps(unsafe { *a.add(r * rsa + kk * csa) });
+            acc_r[0] = _mm512_fmadd_ps(av, b0, acc_r[0]);
+            acc_r[1] = _mm512_fmadd_ps(av, b1, acc_r[1]);
+        }
+    }
+    let mask = |lo: usize| -> __mmask16 {
+        let n = cols.saturating_sub(lo).min(16);
+        if n == 16 {
+            0xffff
+        } else {
+            ((1u32 << n) - 1) as __mmask16
+        }
+    };
+    let (m0, m1) = (mask(0), mask(16));
+    let alpha = _mm512_set1_ps(pr.alpha);
+    let beta = _mm512_set1_ps(pr.beta);
+    for (r, acc_r) in acc.iter().enumerate() {
+        let row = unsafe { c.add(r * pr.rsc) };
+        for (h, m) in [(0usize, m0), (1, m1)] {
+            if m == 0 {
+                continue;
+            }
+            let ptr = unsafe { row.add(16 * h) };
+            let mut v = _mm512_mul_ps(alpha, acc_r[h]);
+            if pr.beta != 0.0 {
+                // β = 0 never reads C, so NaN garbage there does not propagate (BLAS semantics)
+                v = _mm512_fmadd_ps(beta, unsafe { _mm512_maskz_loadu_ps(m, ptr) }, v);
+            }
+            unsafe { _mm512_mask_storeu_ps(ptr, m, v) };
+        }
+    }
+}
+
+impl Gemm<f32> for Avx512Gemm {
+    fn gemm(
+        &self,
+        alpha: f32,
+        a: MatRef<'_, f32>,
+        b: MatRef<'_, f32>,
+        beta: f32,
+        mut c: MatMut<'_, f32>,
+    ) {
+        let (m, k, n) = (a.rows(), a.cols(), b.cols());
+        assert!(
+            a.rows() == c.rows() && a.cols() == b.rows() && b.cols() == c.cols(),
+            "gemm shapes: ({m}×{k})·({}×{n}) into {}×{}",
+            b.rows(),
+            c.rows(),
+            c.cols()
+        );
+        if !self.avx512 || (c.col_stride() != 1 && n > 1) || k == 0 {
+            return self.fallback.gemm(alpha, a, b, beta, c);
+        }
+        if m == 0 || n == 0 {
+            return;
+        }
+        let panels = n.div_ceil(NR);
+        let mut packed = self.packed.lock().expect("GEMM packing buffer");
+        let need = panels * k * NR;
+        if packed.len() < need {
+            // grows to the largest product seen, once (the no-allocation test warms it up)
+            packed.resize(need, 0.0);
+        }
+        let pr = Problem {
+            k,
+            n,
+            alpha,
+            beta,
+            a: a.as_slice().as_ptr(),
+            rsa: a.row_stride(),
+            csa: a.col_stride(),
+            b: b.as_slice().as_ptr(),
+            rsb: b.row_stride(),
+            csb: b.col_stride(),
+            c: c.as_mut_slice().as_mut_ptr(),
+            rsc: c.row_stride(),
+            packed: packed.as_mut_ptr(),
+        };
+        let threads = if m * n * k >= PARALLEL_MACS {
+            self.pool.threads()
+        } else {
+            1
+        };
+        let share = |t: usize| {
+            // SAFETY: shapes were checked above and the views are in bounds; each thread packs
+            // its own panels, then (after the pool call returns) computes its own tiles.
+            for p in (t..panels).step_by(threads) {
+                unsafe { pr.pack_panel(p) };
+            }
+        };
+        let compute = |t: usize| {
+            // rows split in MR-aligned halves, or panels split when there are few rows
+            let (rows, cols) = if m >= threads * 4 * MR || panels < threads {
+                let per = m.div_ceil(threads).div_ceil(MR) * MR;
+                ((t * per).min(m)..((t + 1) * per).min(m), 0..panels)
+            } else {
+                let per = panels.div_ceil(threads);
+                (0..m, (t * per).min(panels)..((t + 1) * per).min(panels))
+            };
+            // SAFETY: as above, with all panels packed; AVX-512F was detected in `new`.
+            #[cfg(target_arch = "x86_64")]
+            unsafe {
+                pr.tiles(rows, cols)
+            };
+        };
+        if threads == 1 {
+            share(0);
+            compute(0);
+        } else {
+            self.pool.run(&|t| {
+                if t < threads {
+                    share(t)
+                }
+            });
+            self.pool.run(&|t| {
+                if t < threads {
+                    compute(t)
+                }
+            });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::gemm::ReferenceGemm;
+    use crate::nn::init::fill_uniform;
+    use rand::SeedableRng;
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    #[test]
+    fn matches_the_reference_on_engine_shapes_and_layouts() {
+        let g = Avx512Gemm::new(
+            2,
+            MatrixMultiply::new(crate::nn::gemm::DEFAULT_THREADS).unwrap(),
+        );
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
+        let shapes = [
+            (1, 1, 1),
+            (3, 5, 7),
+            (256, 14, 256),
+            (256, 256, 1),
+            (1, 256, 256),
+            (37, 200, 24),
+            (300, 64, 65),
+            (9, 33, 31),
+            (512, 200, 200),
+        ];
+        for &(m, k, n) in &shapes {
+            for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
+                for beta in [0.0f32, 1.0, 0.5] {
+                    let mut a = vec![0.0f32; m * k];
+                    let mut b = vec![0.0f32; k * n];
+                    let mut c0 = vec![0.0f32; m * n];
+                    fill_uniform(&mut a, 1.0, &mut rng);
+                    fill_uniform(&mut b, 1.0, &mut rng);
+                    fill_uniform(&mut c0, 1.0, &mut rng);
+                    let av = if ta {
+                        MatRef::row_major(&a, k, m).t()
+                    } else {
+                        MatRef::row_major(&a, m, k)
+                    };
+                    let bv = if tb {
+                        MatRef::row_major(&b, n, k).t()
+                    } else {
+                        MatRef::row_major(&b, k, n)
+                    };
+                    let mut want = c0.clone();
+                    ReferenceGemm.gemm(0.75, av, bv, beta, MatMut::row_major(&mut want, m, n));
+                    let mut got = c0.clone();
+                    if beta == 0.0 {
+                        got.fill(f32::NAN);
+                    }
+                    g.gemm(0.75, av, bv, beta, MatMut::row_major(&mut got, m, n));
+                    for (w, x) in want.iter().zip(&got) {
+                        assert!(
+                            (w - x).abs() <= 1e-4 * (1.0 + w.abs()),
+                            "{m}×{k}×{n} {ta} {tb} β={beta}: {w} vs {x}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
