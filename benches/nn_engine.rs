@@ -14,6 +14,7 @@ use std::time::Duration;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use dembpo::nn::ensemble::{EnsembleSpec, GaussianEnsemble};
 use dembpo::nn::gemm::DEFAULT_THREADS;
+use dembpo::nn::gemm_avx512::Avx512Gemm;
 use dembpo::nn::init::fill_uniform;
 use dembpo::nn::loss::mse_with_grad;
 use dembpo::nn::{
@@ -30,8 +31,13 @@ const MEMBERS: usize = 7;
 /// DESIGN §1.1: `rollout_batch` start states, split evenly over the members (rounded up).
 const ROLLOUT: usize = 100_000;
 
+/// The engine's default f32 backend (the AVX-512 kernel, matrixmultiply where it does not apply).
 fn gemm() -> Arc<dyn Gemm<f32>> {
-    Arc::new(MatrixMultiply::new(DEFAULT_THREADS).expect("GEMM threads"))
+    Arc::new(Avx512Gemm::new(DEFAULT_THREADS, matrixmultiply()))
+}
+
+fn matrixmultiply() -> MatrixMultiply {
+    MatrixMultiply::new(DEFAULT_THREADS).expect("GEMM threads")
 }
 
 fn random(n: usize, rng: &mut Xoshiro256PlusPlus) -> Vec<f32> {
@@ -121,26 +127,32 @@ fn ensemble_forward(c: &mut Criterion) {
     group.finish();
 }
 
+/// The 256³ f32 product, through the default backend and through matrixmultiply.
 fn sgemm_256(c: &mut Criterion) {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
     let n = 256;
     let (a, b) = (random(n * n, &mut rng), random(n * n, &mut rng));
     let mut out = vec![0.0; n * n];
-    let g = gemm();
+    let backends: [(&str, Arc<dyn Gemm<f32>>); 2] = [
+        ("sgemm_256", gemm()),
+        ("sgemm_256_matrixmultiply", Arc::new(matrixmultiply())),
+    ];
     let mut group = c.benchmark_group("nn");
     group.throughput(Throughput::Elements((2 * n * n * n) as u64));
-    group.bench_function("sgemm_256", |bench| {
-        bench.iter(|| {
-            g.gemm(
-                1.0,
-                MatRef::row_major(&a, n, n),
-                MatRef::row_major(&b, n, n),
-                0.0,
-                MatMut::row_major(&mut out, n, n),
-            );
-            black_box(out[0])
-        })
-    });
+    for (name, g) in backends {
+        group.bench_function(name, |bench| {
+            bench.iter(|| {
+                g.gemm(
+                    1.0,
+                    MatRef::row_major(&a, n, n),
+                    MatRef::row_major(&b, n, n),
+                    0.0,
+                    MatMut::row_major(&mut out, n, n),
+                );
+                black_box(out[0])
+            })
+        });
+    }
     group.finish();
 }
 
