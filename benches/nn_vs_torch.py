@@ -1,0 +1,199 @@
+"""Side-by-side: the NN engine's criterion benches (benches/nn_engine.rs) and the same workloads
+in PyTorch, in one invocation, with ratios (DESIGN §3; issue 4).
+
+    .venv-torch/bin/python benches/nn_vs_torch.py [--skip-cargo] [--markdown]
+
+Both sides use 2 threads. PyTorch figures are medians of 15 samples (each the mean of enough
+iterations to last ≥ 0.2 s, after warm-up); ours are criterion's medians, read from
+$CARGO_TARGET_DIR/criterion (default target/). FLOP counts are the GEMMs' (2 per multiply-add):
+a training step is forward + parameter gradients + input gradients of all layers but the first.
+The load average before and after is printed, since the machine is shared.
+"""
+
+import argparse
+import json
+import os
+import pathlib
+import statistics
+import subprocess
+import time
+
+import torch
+import torch.nn.functional as F
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+THREADS = 2
+SA, TARGETS, BATCH, MEMBERS, ROLLOUT = 14, 12, 256, 7, 100_000
+MBPO_DECAY = [2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4]
+
+
+def median_seconds(fn, samples=15, min_sample=0.2, warmup=5):
+    for _ in range(warmup):
+        fn()
+    t0 = time.perf_counter()
+    fn()
+    once = max(time.perf_counter() - t0, 1e-7)
+    iters = max(1, int(min_sample / once))
+    out = []
+    for _ in range(samples):
+        t0 = time.perf_counter()
+        for _ in range(iters):
+            fn()
+        out.append((time.perf_counter() - t0) / iters)
+    return statistics.median(out)
+
+
+def train_flops(dims, rows):
+    macs = sum(i * o for i, o in zip(dims[:-1], dims[1:]))
+    first = dims[0] * dims[1]
+    return 2 * rows * (2 * macs + macs - first)
+
+
+def forward_flops(dims, rows):
+    return 2 * rows * sum(i * o for i, o in zip(dims[:-1], dims[1:]))
+
+
+def torch_sgemm():
+    a, b = torch.rand(256, 256), torch.rand(256, 256)
+    return median_seconds(lambda: torch.mm(a, b)), 2 * 256**3
+
+
+def torch_critic_step():
+    dims = [SA, 256, 256, 1]
+    net = torch.nn.Sequential(
+        torch.nn.Linear(SA, 256), torch.nn.ReLU(),
+        torch.nn.Linear(256, 256), torch.nn.ReLU(),
+        torch.nn.Linear(256, 1),
+    )
+    opt = torch.optim.Adam(net.parameters(), lr=3e-4)
+    x, y = torch.rand(BATCH, SA) * 2 - 1, torch.rand(BATCH, 1) * 2 - 1
+
+    def step():
+        loss = F.mse_loss(net(x), y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    return median_seconds(step), train_flops(dims, BATCH)
+
+
+def ensemble(dims, requires_grad):
+    ws, bs = [], []
+    for i, o in zip(dims[:-1], dims[1:]):
+        bound = 1.0 / i**0.5
+        ws.append(((torch.rand(MEMBERS, o, i) * 2 - 1) * bound).requires_grad_(requires_grad))
+        bs.append(((torch.rand(MEMBERS, o) * 2 - 1) * bound).requires_grad_(requires_grad))
+    max_lv = torch.full((MEMBERS, TARGETS), 0.5, requires_grad=requires_grad)
+    min_lv = torch.full((MEMBERS, TARGETS), -10.0, requires_grad=requires_grad)
+    return ws, bs, max_lv, min_lv
+
+
+def ensemble_forward(ws, bs, max_lv, min_lv, x):
+    h = x
+    for l in range(len(ws)):
+        h = torch.baddbmm(bs[l][:, None, :], h, ws[l].transpose(1, 2))
+        if l + 1 < len(ws):
+            h = F.silu(h)
+    mean, raw = h[..., :TARGETS], h[..., TARGETS:]
+    lv = max_lv[:, None, :] - F.softplus(max_lv[:, None, :] - raw)
+    lv = min_lv[:, None, :] + F.softplus(lv - min_lv[:, None, :])
+    return mean, lv
+
+
+def torch_ensemble_step():
+    dims = [SA, 200, 200, 200, 200, 2 * TARGETS]
+    ws, bs, max_lv, min_lv = ensemble(dims, True)
+    opt = torch.optim.Adam(ws + bs + [max_lv, min_lv], lr=1e-3)
+    x = torch.rand(MEMBERS, BATCH, SA) * 2 - 1
+    y = torch.rand(MEMBERS, BATCH, TARGETS) * 2 - 1
+
+    def step():
+        mean, lv = ensemble_forward(ws, bs, max_lv, min_lv, x)
+        nll = (((mean - y) ** 2) * torch.exp(-lv) + lv).mean(dim=(1, 2)).sum()
+        penalty = 0.01 * (max_lv.sum() - min_lv.sum())
+        l2 = sum(lam / 2 * (w**2).sum() for lam, w in zip(MBPO_DECAY, ws))
+        loss = nll + penalty + l2
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    return median_seconds(step), MEMBERS * train_flops(dims, BATCH)
+
+
+def torch_ensemble_forward():
+    dims = [SA, 200, 200, 200, 200, 2 * TARGETS]
+    params = ensemble(dims, False)
+    per_member = -(-ROLLOUT // MEMBERS)
+    x = torch.rand(MEMBERS, per_member, SA) * 2 - 1
+
+    def fwd():
+        with torch.no_grad():
+            ensemble_forward(*params, x)
+
+    return median_seconds(fwd, samples=7, min_sample=0.0, warmup=2), forward_flops(
+        dims, MEMBERS * per_member
+    )
+
+
+def ours(skip_cargo):
+    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+    if not skip_cargo:
+        subprocess.run(
+            ["cargo", "bench", "--bench", "nn_engine", "--", "--noplot"],
+            cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
+        )
+    out = {}
+    for name in ["sgemm_256", "sgemm_256_matrixmultiply", "critic_step", "ensemble_step", "ensemble_forward"]:
+        est = json.loads((target / "criterion" / "nn" / name / "new" / "estimates.json").read_text())
+        out[name] = est["median"]["point_estimate"] * 1e-9
+    return out
+
+
+def load():
+    return " ".join(pathlib.Path("/proc/loadavg").read_text().split()[:3])
+
+
+def fmt_time(s):
+    return f"{s * 1e3:.3f} ms" if s >= 1e-3 else f"{s * 1e6:.1f} µs"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--skip-cargo", action="store_true", help="reuse the last criterion results")
+    ap.add_argument("--markdown", action="store_true", help="print a RESULTS.md table")
+    args = ap.parse_args()
+    torch.set_num_threads(THREADS)
+    load_before = load()
+    sgemm = torch_sgemm()
+    peer = {
+        "sgemm_256": sgemm,
+        "sgemm_256_matrixmultiply": sgemm,
+        "critic_step": torch_critic_step(),
+        "ensemble_step": torch_ensemble_step(),
+        "ensemble_forward": torch_ensemble_forward(),
+    }
+    mine = ours(args.skip_cargo)
+    load_after = load()
+    bars = {"critic_step": 2.0, "ensemble_step": 1.2, "ensemble_forward": 1.5}
+    rows = []
+    for name, (t_peer, flops) in peer.items():
+        t_ours = mine[name]
+        ratio = t_peer / t_ours
+        bar = bars.get(name)
+        verdict = "" if bar is None else ("meets" if ratio >= bar else "short of") + f" ≥ {bar}×"
+        rows.append((name, t_ours, flops / t_ours / 1e9, t_peer, flops / t_peer / 1e9, ratio, verdict))
+    print(f"torch {torch.__version__} (MKL: {torch.backends.mkl.is_available()}), {THREADS} threads; "
+          f"load average {load_before} → {load_after}")
+    if args.markdown:
+        print("| workload | dembpo (median) | GFLOP/s | PyTorch (median) | GFLOP/s | speed-up | bar |")
+        print("|---|---|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r[0]} | {fmt_time(r[1])} | {r[2]:.0f} | {fmt_time(r[3])} | {r[4]:.0f} | {r[5]:.2f}× | {r[6]} |")
+    else:
+        print(f"{'workload':18} {'dembpo':>12} {'GFLOP/s':>8} {'PyTorch':>12} {'GFLOP/s':>8} {'ratio':>7}  bar")
+        for r in rows:
+            print(f"{r[0]:18} {fmt_time(r[1]):>12} {r[2]:8.0f} {fmt_time(r[3]):>12} {r[4]:8.0f} {r[5]:6.2f}×  {r[6]}")
+
+
+if __name__ == "__main__":
+    main()
