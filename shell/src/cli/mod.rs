@@ -1,6 +1,7 @@
 //! Subcommands and argument definitions.
 
 mod env_cmd;
+mod experiment;
 mod plot;
 mod train;
 
@@ -28,6 +29,8 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Learning curves (PNG) and a results table (Markdown) from run or experiment folders.
     Plot(plot::PlotArgs),
+    /// Run one of the paper's studies (many seeds and variants, resumable) and plot it.
+    Experiment(experiment::ExperimentArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -35,6 +38,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Env { command } => env_cmd::run(command),
         Command::Train(args) => train::run(args),
         Command::Plot(args) => plot::run(args),
+        Command::Experiment(args) => experiment::run(args),
     }
 }
 

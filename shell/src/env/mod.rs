@@ -19,7 +19,7 @@ pub mod sim;
 pub mod termination;
 mod walker2d;
 
-pub use registry::{ENV_IDS, EnvInfo, env_info, list_envs, make_env, make_env_with};
+pub use registry::{ENV_IDS, EnvInfo, canonical_id, env_info, list_envs, make_env, make_env_with};
 pub use termination::Termination;
 
 use thiserror::Error;

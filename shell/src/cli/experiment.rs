@@ -1,0 +1,342 @@
+//! `dembpo experiment compare|ablation|weighting`: the paper's three studies as many training
+//! runs, each its own process and run folder `<out>/<variant>/seed<k>/`, at most `--jobs` at
+//! once. A run that finished is marked with `.complete`; running the same command again skips
+//! those and starts the interrupted or missing ones afresh, so an interrupted experiment picks up
+//! where it stopped. At the end the learning curves and the results table are written into
+//! `<out>/` (as `dembpo plot <out>` would).
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+
+use super::bad_input;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Study {
+    /// dembpo, mbpo, bmpo, usbpo and sac.
+    Compare,
+    /// none (mbpo), without the bias/shift constraint, without bidirectional rollouts, and all.
+    Ablation,
+    /// λ decay, constant 0.5 and inverted.
+    Weighting,
+}
+
+/// One variant of a study: its label (folder name) and the `dembpo train` arguments that make it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Variant {
+    pub label: &'static str,
+    pub args: &'static [&'static str],
+}
+
+impl Study {
+    pub fn variants(self) -> Vec<Variant> {
+        let v = |label, args| Variant { label, args };
+        match self {
+            Study::Compare => vec![
+                v("dembpo", &["--algo", "dembpo"]),
+                v("mbpo", &["--algo", "mbpo"]),
+                v("bmpo", &["--algo", "bmpo"]),
+                v("usbpo", &["--algo", "usbpo"]),
+                v("sac", &["--algo", "sac"]),
+            ],
+            Study::Ablation => vec![
+                v("mbpo", &["--algo", "mbpo"]),
+                v("dembpo-no-constraint", &["--algo", "dembpo-no-constraint"]),
+                v("dembpo-forward-only", &["--algo", "dembpo-forward-only"]),
+                v("dembpo", &["--algo", "dembpo"]),
+            ],
+            Study::Weighting => vec![
+                v("decay", &["--algo", "dembpo", "--lambda", "decay"]),
+                v(
+                    "constant-0.5",
+                    &["--algo", "dembpo", "--lambda", "constant:0.5"],
+                ),
+                v("inverted", &["--algo", "dembpo", "--lambda", "inverted"]),
+            ],
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct ExperimentArgs {
+    pub study: Study,
+    /// Gymnasium id.
+    #[arg(long, default_value = "InvertedPendulum-v5")]
+    pub env: String,
+    /// Seeds per variant (seeds 0..N).
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u64,
+    /// Env steps per run.
+    #[arg(long)]
+    pub steps: u64,
+    /// Runs at once (default: the number of cores). Each run gets cores/jobs GEMM threads.
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Experiment folder (default: runs/<study>-<env>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Run only these variants (comma-separated labels).
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<String>,
+    /// Extra `--set key=value` for every run (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+/// What `<out>/experiment.toml` records, so a second invocation can tell it is the same
+/// experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Plan {
+    study: Study,
+    env: String,
+    seeds: u64,
+    steps: u64,
+    variants: Vec<String>,
+    sets: Vec<String>,
+}
+
+const COMPLETE: &str = ".complete";
+
+struct Job {
+    label: &'static str,
+    seed: u64,
+    dir: PathBuf,
+    args: Vec<String>,
+}
+
+struct Running {
+    job: Job,
+    child: Child,
+    started: Instant,
+}
+
+fn available_cores() -> usize {
+    std::thread::available_parallelism().map_or(2, |n| n.get())
+}
+
+pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
+    if args.steps == 0 {
+        return Err(bad_input("--steps must be at least 1"));
+    }
+    if args.seeds == 0 {
+        return Err(bad_input("--seeds must be at least 1"));
+    }
+    dembpo::env::canonical_id(&args.env)?;
+    let all = args.study.variants();
+    for o in &args.only {
+        if !all.iter().any(|v| v.label == o) {
+            let labels: Vec<&str> = all.iter().map(|v| v.label).collect();
+            return Err(bad_input(format!(
+                "--only {o}: no such variant in {:?}; valid: {}",
+                args.study,
+                labels.join(", ")
+            )));
+        }
+    }
+    let variants: Vec<Variant> = all
+        .into_iter()
+        .filter(|v| args.only.is_empty() || args.only.iter().any(|o| o == v.label))
+        .collect();
+    let cores = available_cores();
+    let jobs = args.jobs.unwrap_or(cores);
+    if jobs == 0 {
+        return Err(bad_input("--jobs must be at least 1"));
+    }
+    let threads = (cores / jobs).clamp(1, 4);
+    let study_name = format!("{:?}", args.study).to_lowercase();
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{study_name}-{}", args.env)));
+    let plan = Plan {
+        study: args.study,
+        env: args.env.clone(),
+        seeds: args.seeds,
+        steps: args.steps,
+        variants: variants.iter().map(|v| v.label.to_string()).collect(),
+        sets: args.sets.clone(),
+    };
+    check_or_write_plan(&out, &plan)?;
+
+    // Every run of the plan; finished ones are skipped, interrupted ones start afresh.
+    let mut queue = VecDeque::new();
+    let mut skipped = 0;
+    for v in &variants {
+        for seed in 0..args.seeds {
+            let dir = out.join(v.label).join(format!("seed{seed}"));
+            if dir.join(COMPLETE).is_file() {
+                skipped += 1;
+                continue;
+            }
+            if dir.exists() {
+                std::fs::remove_dir_all(&dir)
+                    .with_context(|| format!("cannot clear interrupted run {}", dir.display()))?;
+                eprintln!("restarting interrupted run {}", dir.display());
+            }
+            let mut a: Vec<String> = vec!["train".into()];
+            a.extend(v.args.iter().map(|s| s.to_string()));
+            a.extend([
+                "--env".into(),
+                args.env.clone(),
+                "--steps".into(),
+                args.steps.to_string(),
+                "--seed".into(),
+                seed.to_string(),
+                "--quiet".into(),
+                "--out".into(),
+                dir.display().to_string(),
+                "--set".into(),
+                format!("threads={threads}"),
+            ]);
+            for s in &args.sets {
+                a.extend(["--set".into(), s.clone()]);
+            }
+            queue.push_back(Job {
+                label: v.label,
+                seed,
+                dir,
+                args: a,
+            });
+        }
+    }
+    let total = queue.len() + skipped;
+    println!(
+        "{study_name} on {}: {} variants × {} seeds = {total} runs ({skipped} already done), {jobs} at once, {threads} GEMM thread(s) each; folder {}",
+        args.env,
+        variants.len(),
+        args.seeds,
+        out.display()
+    );
+    let exe = std::env::current_exe().context("cannot find the dembpo executable")?;
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} runs  {elapsed_precise}  {msg}")
+            .expect("static template"),
+    );
+    bar.set_position(skipped as u64);
+    let mut running: Vec<Running> = Vec::new();
+    let mut failures = Vec::new();
+    while !queue.is_empty() || !running.is_empty() {
+        while running.len() < jobs {
+            let Some(job) = queue.pop_front() else { break };
+            std::fs::create_dir_all(job.dir.parent().expect("run dirs have a parent"))?;
+            let log =
+                std::fs::File::create(log_path(&job.dir)).context("cannot create the run's log")?;
+            let child = Command::new(&exe)
+                .args(&job.args)
+                .stdout(Stdio::from(log.try_clone()?))
+                .stderr(Stdio::from(log))
+                .spawn()
+                .with_context(|| format!("cannot start {}", exe.display()))?;
+            running.push(Running {
+                job,
+                child,
+                started: Instant::now(),
+            });
+        }
+        bar.set_message(
+            running
+                .iter()
+                .map(|r| format!("{}/seed{}", r.job.label, r.job.seed))
+                .collect::<Vec<_>>()
+                .join(" "),
+        );
+        std::thread::sleep(Duration::from_millis(200));
+        let mut i = 0;
+        while i < running.len() {
+            if let Some(status) = running[i].child.try_wait()? {
+                let r = running.swap_remove(i);
+                let secs = r.started.elapsed().as_secs();
+                if status.success() {
+                    std::fs::write(r.job.dir.join(COMPLETE), format!("finished in {secs} s\n"))?;
+                    bar.println(format!(
+                        "done {}/seed{} in {}m{:02}s{}",
+                        r.job.label,
+                        r.job.seed,
+                        secs / 60,
+                        secs % 60,
+                        last_eval(&r.job.dir)
+                    ));
+                } else {
+                    bar.println(format!(
+                        "FAILED {}/seed{} ({status}); see {}",
+                        r.job.label,
+                        r.job.seed,
+                        log_path(&r.job.dir).display()
+                    ));
+                    failures.push(format!("{}/seed{}", r.job.label, r.job.seed));
+                }
+                bar.inc(1);
+            } else {
+                i += 1;
+            }
+        }
+    }
+    bar.finish_and_clear();
+    if !failures.is_empty() {
+        anyhow::bail!(
+            "{} run(s) failed: {}; run the same command again to retry them",
+            failures.len(),
+            failures.join(", ")
+        );
+    }
+    super::plot::run(super::plot::PlotArgs {
+        dirs: vec![out.clone()],
+        out: Some(out.clone()),
+        title: format!("{study_name}: {}", args.env),
+        reference: None,
+        reference_label: "reference".into(),
+    })
+}
+
+/// Logs sit beside the run folder (`seed0.log`), so the folder itself stays the run's own.
+fn log_path(dir: &Path) -> PathBuf {
+    dir.with_extension("log")
+}
+
+fn last_eval(dir: &Path) -> String {
+    dembpo::report::runs::Run::load(dir)
+        .ok()
+        .and_then(|r| r.returns.last().copied().zip(r.steps.last().copied()))
+        .map(|(ret, step)| format!(", last eval {ret:.1} at step {step}"))
+        .unwrap_or_default()
+}
+
+fn check_or_write_plan(out: &Path, plan: &Plan) -> anyhow::Result<()> {
+    let path = out.join("experiment.toml");
+    if path.is_file() {
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let old: Plan = toml::from_str(&text)
+            .map_err(|e| bad_input(format!("{} is not an experiment plan: {e}", path.display())))?;
+        if &old != plan {
+            return Err(bad_input(format!(
+                "{} holds a different experiment ({:?} on {}, {} seeds × {} steps, variants {}); choose another --out",
+                out.display(),
+                old.study,
+                old.env,
+                old.seeds,
+                old.steps,
+                old.variants.join(",")
+            )));
+        }
+        return Ok(());
+    }
+    if out.exists() && std::fs::read_dir(out)?.next().is_some() {
+        return Err(bad_input(format!(
+            "{} exists and is not an experiment folder; choose another --out",
+            out.display()
+        )));
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::write(&path, toml::to_string(plan)?)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,186 @@
+//! `dembpo experiment` end to end on a tiny budget: 2 variants × 2 seeds run as separate
+//! processes, the experiment is interrupted (Ctrl-C to its process group) and run again, which
+//! keeps the finished runs and completes the rest, then writes the plot and the table.
+
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dembpo-exp-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// A budget small enough for CI: every phase of both variants runs (model rounds, rollouts,
+/// evaluations), each run takes seconds.
+const TINY: [&str; 14] = [
+    "--set",
+    "train.init_steps=100",
+    "--set",
+    "train.eval_interval=100",
+    "--set",
+    "train.eval_episodes=1",
+    "--set",
+    "model_based.model_train_freq=100",
+    "--set",
+    "model_based.rollout_batch=200",
+    "--set",
+    "model_based.updates_per_step=1",
+    "--set",
+    "model_based.model_hidden=[32,32]",
+];
+
+fn experiment(out: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_dembpo"));
+    c.args([
+        "experiment",
+        "compare",
+        "--env",
+        "InvertedPendulum-v5",
+        "--seeds",
+        "2",
+        "--steps",
+        "300",
+        "--jobs",
+        "1",
+    ])
+    .args(["--only", "mbpo,sac", "--out", out.to_str().unwrap()])
+    .args(TINY);
+    c
+}
+
+fn complete(out: &Path) -> Vec<PathBuf> {
+    let mut v = Vec::new();
+    for variant in ["mbpo", "sac"] {
+        for seed in 0..2 {
+            let d = out.join(variant).join(format!("seed{seed}"));
+            if d.join(".complete").is_file() {
+                v.push(d);
+            }
+        }
+    }
+    v
+}
+
+#[test]
+fn interrupted_experiment_resumes_and_plots() {
+    let out = tmp("compare");
+    // First invocation: interrupt it once the first run has finished.
+    let mut child = experiment(&out)
+        .process_group(0)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while complete(&out).is_empty() {
+        assert!(
+            start.elapsed() < Duration::from_secs(240),
+            "no run finished in time"
+        );
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the experiment ended before it could be interrupted"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let first_done = complete(&out);
+    // Ctrl-C reaches the whole process group: the experiment and the run it started.
+    let pgid = i32::try_from(child.id()).unwrap();
+    assert_ne!(
+        pgid,
+        unsafe { libc::getpgrp() },
+        "the experiment must run in its own process group"
+    );
+    // SAFETY: killpg only sends a signal; the group is the child's own (checked above).
+    assert_eq!(unsafe { libc::killpg(pgid, libc::SIGINT) }, 0);
+    let status = child.wait().unwrap();
+    assert!(
+        !status.success(),
+        "an interrupted experiment does not report success"
+    );
+    let finished_before: Vec<String> = first_done
+        .iter()
+        .map(|d| std::fs::read_to_string(d.join("eval.csv")).unwrap())
+        .collect();
+    assert!(complete(&out).len() < 4, "the interruption left work to do");
+
+    // Second invocation: the finished run is kept, the rest complete, plot and table appear.
+    let o = experiment(&out).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        stdout.contains(&format!("({} already done)", first_done.len())),
+        "{stdout}"
+    );
+    assert_eq!(complete(&out).len(), 4);
+    for (d, before) in first_done.iter().zip(&finished_before) {
+        assert_eq!(
+            &std::fs::read_to_string(d.join("eval.csv")).unwrap(),
+            before,
+            "a finished run is not rerun"
+        );
+    }
+    let table = std::fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(
+        table.contains("| mbpo | 2 |") && table.contains("| sac | 2 |"),
+        "{table}"
+    );
+    let decoder = png::Decoder::new(std::fs::File::open(out.join("curves.png")).unwrap());
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!((info.width, info.height), (1000, 640));
+    assert!(out.join("mbpo/seed0/model.csv").is_file());
+
+    // A different experiment in the same folder is refused.
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args([
+            "experiment",
+            "compare",
+            "--env",
+            "InvertedPendulum-v5",
+            "--seeds",
+            "3",
+            "--steps",
+            "300",
+        ])
+        .args(["--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("holds a different experiment"), "{err}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn experiment_bad_input() {
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_dembpo"))
+            .arg("experiment")
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let o = run(&["compare", "--steps", "10", "--only", "dembpo,ppo"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim(),
+        "error: --only ppo: no such variant in Compare; valid: dembpo, mbpo, bmpo, usbpo, sac"
+    );
+    let o = run(&["weighting", "--steps", "0"]);
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim(),
+        "error: --steps must be at least 1"
+    );
+    let o = run(&["ablation", "--steps", "10", "--env", "Hopper-v4"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("did you mean 'Hopper-v5'?"));
+}
