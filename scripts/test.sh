@@ -29,9 +29,10 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 step "cargo test (workspace)"
 cargo test --workspace --locked
 
-if [ -x core/ci-freestanding.sh ]; then
-  step "core: no_std / no-alloc / C ABI checks"
-  core/ci-freestanding.sh
-fi
+# core/ci-freestanding.sh (bare-metal build, no allocator symbols, the C program against
+# include/dembpo.h) runs inside the workspace tests, from tests/core_capi.rs.
+
+step "core: replay every input the weight-parser fuzzer ever crashed on"
+cargo test --manifest-path core/fuzz/Cargo.toml --locked
 
 step "all tests passed"

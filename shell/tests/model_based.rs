@@ -1,0 +1,143 @@
+//! Issue 6 and 7 acceptance on InvertedPendulum-v5: MBPO and DEMBPO reach an evaluation return
+//! of 1000 within 5 000 env steps with a fixed seed; model-based runs are byte-identical for the
+//! same seed; the model pool never exceeds its capacity; the horizon schedule and the λ schedule
+//! show up in model.csv at the right rounds.
+//!
+//! Reduced preset (to fit the CI budget): MBPO's InvertedPendulum preset (G = 10, 500 random
+//! steps, a model round every 250 steps, horizon 1) but 10 000 rollout start states instead of
+//! 100 000 and 5 evaluation episodes instead of 10; runs stop at the first evaluation of 1000.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dembpo-mb-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn train(algo: &str, seed: u64, steps: u64, out: &Path, extra: &[&str]) {
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args(["train", "--algo", algo, "--env", "InvertedPendulum-v5", "--steps", &steps.to_string()])
+        .args(["--seed", &seed.to_string(), "--quiet", "--out", out.to_str().unwrap()])
+        .args(["--set", "model_based.rollout_batch=10000", "--set", "train.eval_episodes=5"])
+        .args(extra)
+        .output()
+        .expect("run dembpo");
+    assert!(o.status.success(), "{algo}: {}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// `(step, value)` of `column` in a CSV file.
+fn column(path: &Path, name: &str) -> Vec<(u64, f64)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let (s, c) = (
+        header.iter().position(|h| *h == "step").unwrap(),
+        header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("{name} not in {header:?}")),
+    );
+    lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            (cells[s].parse().unwrap(), cells[c].parse().unwrap_or(f64::NAN))
+        })
+        .collect()
+}
+
+fn solves(algo: &str, seed: u64) {
+    let out = tmp(algo);
+    train(algo, seed, 5000, &out, &["--set", "train.stop_at_return=1000"]);
+    let evals = column(&out.join("eval.csv"), "eval/return");
+    println!("{algo} evaluations (step, mean return): {evals:?}");
+    let solved = evals.iter().find(|(_, r)| *r >= 1000.0);
+    assert!(solved.is_some_and(|(s, _)| *s <= 5000), "{algo} did not reach 1000 within 5000 steps: {evals:?}");
+    // Model rounds ran, every 250 steps from the end of the 500 random steps.
+    let rounds = column(&out.join("model.csv"), "model/epochs");
+    assert!(!rounds.is_empty());
+    assert!(rounds.iter().enumerate().all(|(i, (step, _))| *step == 500 + 250 * i as u64), "{rounds:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn mbpo_solves_inverted_pendulum_within_5000_steps() {
+    solves("mbpo", 0);
+}
+
+#[test]
+fn dembpo_solves_inverted_pendulum_within_5000_steps() {
+    solves("dembpo", 0);
+}
+
+/// A short DEMBPO run on a tiny budget with every phase active (stage 2, both directions).
+fn tiny(out: &Path, seed: u64) {
+    train(
+        "dembpo",
+        seed,
+        700,
+        out,
+        &[
+            "--set",
+            "train.init_steps=200",
+            "--set",
+            "train.eval_interval=250",
+            "--set",
+            "model_based.model_train_freq=100",
+            "--set",
+            "model_based.epoch_length=100",
+            "--set",
+            "model_based.horizon=[1,3,1,4]",
+            "--set",
+            "model_based.rollout_batch=300",
+            "--set",
+            "model_based.updates_per_step=2",
+            "--set",
+            "model_based.model_hidden=[32,32]",
+            "--set",
+            "model_based.stage2_steps=5",
+            "--set",
+            "model_based.stage2_batch=64",
+        ],
+    );
+}
+
+#[test]
+fn model_based_runs_repeat_byte_for_byte() {
+    let (a, b) = (tmp("det-a"), tmp("det-b"));
+    tiny(&a, 3);
+    tiny(&b, 3);
+    for file in ["progress.csv", "eval.csv", "model.csv"] {
+        let (x, y) = (std::fs::read(a.join(file)).unwrap(), std::fs::read(b.join(file)).unwrap());
+        assert!(x == y, "{file} differs between two runs with the same seed");
+    }
+    // And a different seed gives a different run.
+    let c = tmp("det-c");
+    tiny(&c, 4);
+    assert_ne!(std::fs::read(a.join("progress.csv")).unwrap(), std::fs::read(c.join("progress.csv")).unwrap());
+
+    // The model pool never exceeds its capacity: 1 epoch of 100 steps / 100 per round × 300
+    // starts × 4 steps = 1200 transitions.
+    let pool = column(&a.join("model.csv"), "rollout/pool_size");
+    assert!(pool.iter().all(|(_, n)| *n <= 1200.0), "{pool:?}");
+    assert!(pool.iter().any(|(_, n)| *n > 0.0));
+    // The horizon schedule [1, 3, 1, 4] at epochs of 100 steps: 1 up to epoch 1, then
+    // 1 + (epoch − 1)/2 · 3, truncated, and 4 from epoch 3 on.
+    let h = column(&a.join("model.csv"), "rollout/horizon");
+    for (step, horizon) in &h {
+        let epoch = step / 100;
+        let want = if epoch <= 1 { 1.0 } else { (1.0 + ((epoch - 1) as f64 / 2.0).min(1.0) * 3.0).floor() };
+        assert_eq!(*horizon, want, "step {step}");
+    }
+    // λ(t): none in round 0 (no stage 2), then 0.8·e^{−0.005 t} + 0.2·(1 − e^{−0.005 t}).
+    let lambda = column(&a.join("model.csv"), "model/lambda");
+    assert!(lambda[0].1.is_nan(), "no stage 2 in the first round");
+    for (t, (_, l)) in lambda.iter().enumerate().skip(1) {
+        let d = (-0.005 * t as f64).exp();
+        assert!((l - (0.8 * d + 0.2 * (1.0 - d))).abs() < 1e-12, "round {t}: {l}");
+    }
+    // Both directions contributed to the pool.
+    let back = column(&a.join("model.csv"), "rollout/pool_backward_fraction");
+    assert!(back.iter().any(|(_, f)| *f > 0.0 && *f < 1.0), "{back:?}");
+    for d in [a, b, c] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
