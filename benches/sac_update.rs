@@ -2,7 +2,8 @@
 //! dimensions (11 observations, 3 actions), batch 256, 256×256 ReLU networks (DESIGN §3: bar
 //! ≥ 3× stable-baselines3's `SAC.train`, 8.7 ms/update measured on this machine).
 //!
-//! Throughput is reported in FLOP (2 per multiply-add of the GEMMs, see [`update_flops`]), so
+//! The GEMM is the engine's default `f32` backend (`nn::gemm::default_f32`, 2 threads), as in
+//! `dembpo train`. Throughput is reported in FLOP (2 per multiply-add of the GEMMs, see [`update_flops`]), so
 //! criterion's "elem/s" reads as FLOP/s. `benches/sac_vs_sb3.py` runs this bench and SB3 in one
 //! invocation and prints the ratio.
 
@@ -11,9 +12,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use dembpo::nn::gemm::DEFAULT_THREADS;
+use dembpo::nn::Gemm;
+use dembpo::nn::gemm::{DEFAULT_THREADS, default_f32};
 use dembpo::nn::init::fill_uniform;
-use dembpo::nn::{Gemm, MatrixMultiply};
 use dembpo::rl::replay::{Batch, TransitionDims};
 use dembpo::rl::sac::{Sac, SacConfig};
 use rand::SeedableRng;
@@ -48,7 +49,7 @@ fn update_flops(h: &[usize], rows: usize) -> u64 {
 
 fn sac_update(c: &mut Criterion) {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
-    let gemm: Arc<dyn Gemm<f32>> = Arc::new(MatrixMultiply::new(DEFAULT_THREADS).unwrap());
+    let gemm: Arc<dyn Gemm<f32>> = default_f32(DEFAULT_THREADS).unwrap();
     let config = SacConfig::default();
     let flops = update_flops(&config.hidden, BATCH);
     let mut sac = Sac::new(OBS, ACT, config, gemm, &mut rng).unwrap();

@@ -1,6 +1,7 @@
 //! Issue 5 acceptance: the same seed and configuration give byte-identical `progress.csv` and
-//! `eval.csv` on the same machine — with SAC updating on 2 GEMM threads (matrixmultiply splits
-//! output blocks between threads, so no sum's order depends on the schedule) — and another seed
+//! `eval.csv` on the same machine — with SAC updating on 2 GEMM threads (both backends, the
+//! engine's AVX-512 kernel and matrixmultiply, split output blocks between threads, so no sum's
+//! order depends on the schedule) — and another seed
 //! gives other bytes.
 
 use std::path::{Path, PathBuf};

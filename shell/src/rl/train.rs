@@ -15,7 +15,7 @@
 //! 5. the learner's hook runs; every `eval_interval` steps (and at the last) an evaluation runs.
 //!
 //! Determinism: every random stream derives from the run seed ([`rng_stream`]), the GEMM's
-//! threads split output blocks only (no reduction order depends on the thread count), and the
+//! threads split output blocks only (no reduction order depends on the schedule), and the
 //! CSV files hold no wall-clock values. Same seed, configuration and machine ⇒ same bytes.
 
 use std::sync::Arc;
@@ -28,7 +28,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use thiserror::Error;
 
 use crate::env::{Env, EnvError, EnvSpec};
-use crate::nn::{Gemm, MatrixMultiply, NnError};
+use crate::nn::{Gemm, NnError};
 
 use super::config::{Algo, ConfigError, TrainConfig};
 use super::replay::{Batch, Pool, ReplayBuffer, ReplayError, Transition, TransitionDims};
@@ -420,9 +420,10 @@ impl Summary {
     }
 }
 
-/// The GEMM backend of a run.
+/// The GEMM backend of a run: the engine's default `f32` backend (its allocation-free AVX-512
+/// kernel, `matrixmultiply` where that does not apply) on `threads` threads.
 pub fn make_gemm(threads: usize) -> Result<Arc<dyn Gemm<f32>>, TrainError> {
-    Ok(Arc::new(MatrixMultiply::new(threads)?))
+    Ok(crate::nn::gemm::default_f32(threads)?)
 }
 
 /// Trains `config` on `env` (made from `config.env`) into `run` (which already holds
