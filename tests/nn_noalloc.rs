@@ -6,8 +6,9 @@
 //! - Over the default backend ([`Avx512Gemm`], packing buffer sized once, persistent pool)
 //!   neither, after the first (warm-up) step.
 //! - Over `matrixmultiply`, which allocates its packing buffer inside every call (matrixmultiply
-//!   0.3.11 `gemm.rs`, `make_packing_buffer`), a step allocates at most once per GEMM call and
-//!   nowhere else; a backend with preallocated packing (BLAS, or our own kernel) removes those.
+//!   0.3.11 `gemm.rs`, `make_packing_buffer`) and now and then a block of its thread pool's
+//!   channel, a step allocates about once per GEMM call: that backend is for `f64` and fallback
+//!   use, and the test only records it.
 //!
 //! Everything runs in one test so that no other test thread allocates meanwhile.
 

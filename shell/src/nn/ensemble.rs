@@ -13,6 +13,7 @@ use rand::Rng;
 
 use super::activation::Activation;
 use super::adam::Adam;
+use super::disjoint::Disjoint;
 use super::error::NnError;
 use super::gaussian::{
     ENSEMBLE_MAX_LOGVAR_INIT, ENSEMBLE_MIN_LOGVAR_INIT, GaussianHead, MBPO_BOUND_PENALTY,
@@ -144,9 +145,9 @@ impl<T: Scalar> GaussianEnsemble<T> {
     /// An inference workspace for batches of up to `capacity` rows per member (larger ones
     /// work too: inference runs in chunks of [`super::mlp::PREDICT_CHUNK_ROWS`] rows).
     pub fn predict_workspace(&self, capacity: usize) -> EnsemblePredictWorkspace<T> {
-        let mlp = self.mlp.predict_workspace(capacity);
-        let raw = vec![T::ZERO; mlp.rows() * 2 * self.targets()];
-        EnsemblePredictWorkspace { mlp, raw }
+        EnsemblePredictWorkspace {
+            mlp: self.mlp.predict_workspace(capacity),
+        }
     }
 
     /// Training forward pass of `x` (`[E][B][in]`); mean and log-variance land in `ws`.
@@ -239,7 +240,7 @@ impl<T: Scalar> GaussianEnsemble<T> {
     }
 
     /// Inference: mean and log-variance (`[E][B][D]` each) of `x` (`[E][B][in]`), member by
-    /// member in cache-sized chunks of rows. Allocation-free.
+    /// member in cache-sized chunks of rows spread over the backend's threads. Allocation-free.
     pub fn predict_with_workspace(
         &self,
         x: &[T],
@@ -265,24 +266,17 @@ impl<T: Scalar> GaussianEnsemble<T> {
                 got: mean.len(),
             });
         }
-        let chunk = ws.mlp.rows();
-        for e in 0..members {
-            let xe = &x[e * batch * inputs..(e + 1) * batch * inputs];
-            let me = &mut mean[e * batch * d..(e + 1) * batch * d];
-            let le = &mut logvar[e * batch * d..(e + 1) * batch * d];
-            for ((x_rows, m_rows), l_rows) in xe
-                .chunks(chunk * inputs)
-                .zip(me.chunks_mut(chunk * d))
-                .zip(le.chunks_mut(chunk * d))
-            {
-                let raw = &mut ws.raw[..2 * m_rows.len()];
-                self.mlp
-                    .predict_member_rows_with_workspace(e, x_rows, &mut ws.mlp, raw);
+        let (mean, logvar) = (Disjoint::new(mean), Disjoint::new(logvar));
+        self.mlp
+            .for_each_chunk(batch, &mut ws.mlp, &|e, rows, bufs, gemm| {
+                let xr = &x[(e * batch + rows.start) * inputs..(e * batch + rows.end) * inputs];
+                let o = (e * batch + rows.start) * d..(e * batch + rows.end) * d;
+                // SAFETY: each (member, rows) chunk is visited once, so output ranges are disjoint.
+                let (m, l) = unsafe { (mean.range_mut(o.clone()), logvar.range_mut(o)) };
+                let raw = self.mlp.predict_rows_to_scratch(e, xr, bufs, gemm);
                 self.head
-                    .forward_member_into(self.mlp.params(), e, raw, m_rows, l_rows);
-            }
-        }
-        Ok(())
+                    .forward_member_into(self.mlp.params(), e, raw, m, l);
+            })
     }
 }
 
@@ -318,7 +312,6 @@ impl<T> EnsembleWorkspace<T> {
 #[derive(Clone, Debug)]
 pub struct EnsemblePredictWorkspace<T> {
     mlp: PredictWorkspace<T>,
-    raw: Vec<T>,
 }
 
 #[cfg(test)]
@@ -417,5 +410,25 @@ mod tests {
             .unwrap();
         assert_eq!(m, ws.mean());
         assert_eq!(l, ws.logvar());
+    }
+
+    #[test]
+    fn threaded_chunked_inference_matches_the_training_pass() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
+        let gemm = crate::nn::gemm::default_f32(crate::nn::gemm::DEFAULT_THREADS).unwrap();
+        let ens =
+            GaussianEnsemble::<f32>::new(&EnsembleSpec::mbpo(3, 5, 4), gemm, &mut rng).unwrap();
+        let batch = 1100;
+        let mut x = vec![0.0f32; 3 * batch * 5];
+        fill_uniform(&mut x, 2.0, &mut rng);
+        let mut ws = ens.workspace(batch);
+        ens.forward_with_workspace(&x, &mut ws).unwrap();
+        let mut pws = ens.predict_workspace(100);
+        let (mut m, mut l) = (vec![0.0; 3 * batch * 4], vec![0.0; 3 * batch * 4]);
+        ens.predict_with_workspace(&x, &mut pws, &mut m, &mut l)
+            .unwrap();
+        for (a, b) in m.iter().zip(ws.mean()).chain(l.iter().zip(ws.logvar())) {
+            assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{a} vs {b}");
+        }
     }
 }

@@ -143,6 +143,38 @@ impl<'a, T> MatMut<'a, T> {
 /// training step allocation-free (see [`MatrixMultiply`] for the one exception we accept).
 pub trait Gemm<T: Scalar>: Send + Sync + Debug {
     fn gemm(&self, alpha: T, a: MatRef<'_, T>, b: MatRef<'_, T>, beta: T, c: MatMut<'_, T>);
+
+    /// How many shares [`Gemm::for_each_share`] runs (the backend's threads).
+    fn shares(&self) -> usize {
+        1
+    }
+
+    /// Runs `f(share, gemm)` for every share `0..self.shares()`, concurrently where the backend
+    /// has threads of its own; each share's `gemm` is single-threaded and private to it. Callers
+    /// use it to spread independent products (ensemble members, row blocks) over the threads
+    /// instead of splitting every small product. Default: one share, this backend.
+    fn for_each_share(&self, f: &(dyn Fn(usize, &dyn Gemm<T>) + Sync)) {
+        f(0, &Borrowed(self));
+    }
+}
+
+/// A borrowed backend as a `dyn Gemm` (for [`Gemm::for_each_share`]'s default).
+struct Borrowed<'a, G: ?Sized>(&'a G);
+
+impl<G: ?Sized> Debug for Borrowed<'_, G> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Borrowed")
+    }
+}
+
+impl<T: Scalar, G: Gemm<T> + ?Sized> Gemm<T> for Borrowed<'_, G> {
+    fn gemm(&self, alpha: T, a: MatRef<'_, T>, b: MatRef<'_, T>, beta: T, c: MatMut<'_, T>) {
+        self.0.gemm(alpha, a, b, beta, c);
+    }
+
+    fn for_each_share(&self, f: &(dyn Fn(usize, &dyn Gemm<T>) + Sync)) {
+        f(0, self);
+    }
 }
 
 /// Checks that `a·b` fits `c`; the views already checked their own bounds.
@@ -171,9 +203,10 @@ pub const DEFAULT_THREADS: usize = 2;
 /// first built (matrixmultiply 0.3.11, `threading.rs`), so the count is a process-wide setting:
 /// the first [`MatrixMultiply::new`] fixes it and later calls must ask for the same count.
 ///
-/// It also allocates its packing buffer on every call (`gemm.rs`, `make_packing_buffer`): a
-/// training step over this backend allocates exactly once per GEMM call and nowhere else (the
-/// engine's own code is allocation-free; `tests/nn_noalloc.rs` checks both).
+/// It also allocates its packing buffer on every call (`gemm.rs`, `make_packing_buffer`), so a
+/// training step over this backend allocates about once per GEMM call; the engine's own code
+/// and the default backend ([`default_f32`]) do not (`tests/nn_noalloc.rs`). This backend
+/// serves `f64` (the gradient checks) and what the AVX-512 kernel does not cover.
 #[derive(Clone, Copy, Debug)]
 pub struct MatrixMultiply {
     threads: usize,

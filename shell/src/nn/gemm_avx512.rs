@@ -28,7 +28,8 @@ const PARALLEL_MACS: usize = 1 << 17;
 /// The AVX-512 backend with `threads` threads (the caller plus `threads − 1` workers).
 pub struct Avx512Gemm {
     pool: Pool,
-    packed: Mutex<Vec<f32>>,
+    /// One packing buffer per share: share 0's also serves the pool-wide products.
+    packed: Vec<Mutex<Vec<f32>>>,
     fallback: MatrixMultiply,
     avx512: bool,
 }
@@ -49,9 +50,13 @@ impl Avx512Gemm {
         let avx512 = std::is_x86_feature_detected!("avx512f");
         #[cfg(not(target_arch = "x86_64"))]
         let avx512 = false;
+        let pool = Pool::new(threads);
+        let packed = (0..pool.threads())
+            .map(|_| Mutex::new(Vec::new()))
+            .collect();
         Self {
-            pool: Pool::new(threads),
-            packed: Mutex::new(Vec::new()),
+            pool,
+            packed,
             fallback,
             avx512,
         }
@@ -200,9 +205,62 @@ unsafe fn micro<const M: usize>(
     }
 }
 
+/// One share of an [`Avx512Gemm`]: single-threaded, with its own packing buffer.
+#[derive(Debug)]
+struct Share<'a> {
+    gemm: &'a Avx512Gemm,
+    slot: usize,
+}
+
+impl Gemm<f32> for Share<'_> {
+    fn gemm(
+        &self,
+        alpha: f32,
+        a: MatRef<'_, f32>,
+        b: MatRef<'_, f32>,
+        beta: f32,
+        c: MatMut<'_, f32>,
+    ) {
+        self.gemm.product(self.slot, false, alpha, a, b, beta, c);
+    }
+}
+
 impl Gemm<f32> for Avx512Gemm {
     fn gemm(
         &self,
+        alpha: f32,
+        a: MatRef<'_, f32>,
+        b: MatRef<'_, f32>,
+        beta: f32,
+        c: MatMut<'_, f32>,
+    ) {
+        self.product(0, true, alpha, a, b, beta, c);
+    }
+
+    fn shares(&self) -> usize {
+        self.pool.threads()
+    }
+
+    fn for_each_share(&self, f: &(dyn Fn(usize, &dyn Gemm<f32>) + Sync)) {
+        self.pool.run(&|t| {
+            f(
+                t,
+                &Share {
+                    gemm: self,
+                    slot: t,
+                },
+            )
+        });
+    }
+}
+
+impl Avx512Gemm {
+    /// `c ← α·a·b + β·c` with packing buffer `slot`, on the whole pool when `parallel`.
+    #[allow(clippy::too_many_arguments)]
+    fn product(
+        &self,
+        slot: usize,
+        parallel: bool,
         alpha: f32,
         a: MatRef<'_, f32>,
         b: MatRef<'_, f32>,
@@ -224,7 +282,7 @@ impl Gemm<f32> for Avx512Gemm {
             return;
         }
         let panels = n.div_ceil(NR);
-        let mut packed = self.packed.lock().expect("GEMM packing buffer");
+        let mut packed = self.packed[slot].lock().expect("GEMM packing buffer");
         let need = panels * k * NR;
         if packed.len() < need {
             // grows to the largest product seen, once (the no-allocation test warms it up)
@@ -245,7 +303,7 @@ impl Gemm<f32> for Avx512Gemm {
             rsc: c.row_stride(),
             packed: packed.as_mut_ptr(),
         };
-        let threads = if m * n * k >= PARALLEL_MACS {
+        let threads = if parallel && m * n * k >= PARALLEL_MACS {
             self.pool.threads()
         } else {
             1

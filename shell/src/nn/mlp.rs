@@ -9,6 +9,7 @@ use rand::Rng;
 
 use super::activation::Activation;
 use super::dense::{Dense, InputLayout};
+use super::disjoint::Disjoint;
 use super::error::NnError;
 use super::gemm::Gemm;
 use super::params::Params;
@@ -321,8 +322,9 @@ impl<T: Scalar> Mlp<T> {
     }
 
     /// Inference: writes the outputs of `x` into `out` (`[E][B][out]`) without keeping
-    /// intermediates. Works through each member's rows in chunks of [`PREDICT_CHUNK_ROWS`] so
-    /// that activations stay in cache; any batch size.
+    /// intermediates. Each member's rows go through all layers in chunks of at most
+    /// [`PREDICT_CHUNK_ROWS`] so that activations stay in cache, and the chunks are spread over
+    /// the backend's threads ([`Gemm::for_each_share`]); any batch size. Allocation-free.
     pub fn predict_with_workspace(
         &self,
         x: &[T],
@@ -330,8 +332,8 @@ impl<T: Scalar> Mlp<T> {
         out: &mut [T],
     ) -> Result<(), NnError> {
         let batch = self.check_batch(x, usize::MAX)?;
-        let (members, inp, outw) = (self.spec.members, self.spec.inputs, self.spec.outputs);
-        let n_out = members * batch * outw;
+        let (inp, outw) = (self.spec.inputs, self.spec.outputs);
+        let n_out = self.spec.members * batch * outw;
         if out.len() != n_out {
             return Err(NnError::Shape {
                 what: "prediction output",
@@ -339,59 +341,92 @@ impl<T: Scalar> Mlp<T> {
                 got: out.len(),
             });
         }
-        for e in 0..members {
-            let member_x = match self.spec.input_layout {
-                InputLayout::PerMember => &x[e * batch * inp..(e + 1) * batch * inp],
-                InputLayout::Shared => x,
+        let layout = self.spec.input_layout;
+        let out = Disjoint::new(out);
+        self.for_each_chunk(batch, ws, &|e, rows, bufs, gemm| {
+            let x_start = match layout {
+                InputLayout::PerMember => e * batch + rows.start,
+                InputLayout::Shared => rows.start,
             };
-            let member_out = &mut out[e * batch * outw..(e + 1) * batch * outw];
-            for (x_rows, out_rows) in member_x
-                .chunks(ws.rows * inp)
-                .zip(member_out.chunks_mut(ws.rows * outw))
-            {
-                self.predict_member_rows_with_workspace(e, x_rows, ws, out_rows);
-            }
+            let x_rows = &x[x_start * inp..(x_start + rows.len()) * inp];
+            let o = (e * batch + rows.start) * outw..(e * batch + rows.end) * outw;
+            // SAFETY: every (member, rows) chunk is visited once, so the ranges are disjoint.
+            let out_rows = unsafe { out.range_mut(o) };
+            self.predict_rows(e, x_rows, bufs, out_rows, gemm);
+        })
+    }
+
+    /// Calls `f(member, rows, buffers, gemm)` for every chunk of at most `ws.rows()` rows of
+    /// every member, the chunks dealt round-robin to the backend's shares (each with its own
+    /// buffers and single-threaded GEMM).
+    pub(crate) fn for_each_chunk(
+        &self,
+        batch: usize,
+        ws: &mut PredictWorkspace<T>,
+        f: &(dyn Fn(usize, std::ops::Range<usize>, &mut PingPong<T>, &dyn Gemm<T>) + Sync),
+    ) -> Result<(), NnError> {
+        let shares = self.gemm.shares();
+        if ws.shares.len() < shares {
+            return Err(NnError::Layout(
+                "prediction workspace built for fewer threads",
+            ));
         }
+        let chunk = ws.rows;
+        let per_member = batch.div_ceil(chunk);
+        let tasks = self.spec.members * per_member;
+        let bufs = Disjoint::new(&mut ws.shares[..]);
+        self.gemm.for_each_share(&|share, gemm| {
+            // SAFETY: share indices are distinct, so each share borrows only its own buffers.
+            let mine = unsafe { &mut bufs.range_mut(share..share + 1)[0] };
+            for task in (share..tasks).step_by(shares) {
+                let (e, c) = (task / per_member, task % per_member);
+                let rows = c * chunk..((c + 1) * chunk).min(batch);
+                f(e, rows, mine, gemm);
+            }
+        });
         Ok(())
     }
 
-    /// Inference of member `member` on `x` (`[rows][in]`, at most [`PredictWorkspace::rows`]
-    /// rows) into `out` (`[rows][out]`).
-    ///
-    /// # Panics
-    /// If `x` has more rows than the workspace holds, or the shapes disagree.
-    pub fn predict_member_rows_with_workspace(
+    /// [`Mlp::predict_rows`] into the buffers' own last-layer scratch, which it returns.
+    pub(crate) fn predict_rows_to_scratch<'b>(
         &self,
         member: usize,
         x: &[T],
-        ws: &mut PredictWorkspace<T>,
+        bufs: &'b mut PingPong<T>,
+        gemm: &dyn Gemm<T>,
+    ) -> &'b [T] {
+        let n = x.len() / self.spec.inputs * self.spec.outputs;
+        let mut last = std::mem::take(&mut bufs.last);
+        self.predict_rows(member, x, bufs, &mut last[..n], gemm);
+        bufs.last = last;
+        &bufs.last[..n]
+    }
+
+    /// Inference of member `member` on `x` (`[rows][in]`, at most the buffers' rows) into `out`
+    /// (`[rows][out]`) on `gemm`.
+    pub(crate) fn predict_rows(
+        &self,
+        member: usize,
+        x: &[T],
+        bufs: &mut PingPong<T>,
         out: &mut [T],
+        gemm: &dyn Gemm<T>,
     ) {
         let rows = x.len() / self.spec.inputs;
-        assert!(
-            rows <= ws.rows,
-            "{rows} rows exceed the workspace's {}",
-            ws.rows
-        );
         let last = self.layers.len() - 1;
         for (l, layer) in self.layers.iter().enumerate() {
             let n = rows * layer.outputs();
-            if l == last {
-                let src = if l == 0 {
-                    x
-                } else {
-                    &ws.ping[..rows * layer.inputs()]
-                };
-                layer.forward_member(&*self.gemm, &self.params, member, src, out);
+            let src = if l == 0 {
+                x
             } else {
-                let src = if l == 0 {
-                    x
-                } else {
-                    &ws.ping[..rows * layer.inputs()]
-                };
-                layer.forward_member(&*self.gemm, &self.params, member, src, &mut ws.pong[..n]);
-                self.spec.activation.forward_in_place(&mut ws.pong[..n]);
-                std::mem::swap(&mut ws.ping, &mut ws.pong);
+                &bufs.ping[..rows * layer.inputs()]
+            };
+            if l == last {
+                layer.forward_member(gemm, &self.params, member, src, out);
+            } else {
+                layer.forward_member(gemm, &self.params, member, src, &mut bufs.pong[..n]);
+                self.spec.activation.forward_in_place(&mut bufs.pong[..n]);
+                std::mem::swap(&mut bufs.ping, &mut bufs.pong);
             }
         }
     }
@@ -470,23 +505,34 @@ impl<T: Scalar> MlpWorkspace<T> {
     }
 }
 
-/// Two ping-pong buffers for inference of up to [`PREDICT_CHUNK_ROWS`] rows of one member.
+/// Inference buffers: two ping-pong activations of up to [`PREDICT_CHUNK_ROWS`] rows of one
+/// member, per thread of the GEMM backend.
 #[derive(Clone, Debug)]
 pub struct PredictWorkspace<T> {
     rows: usize,
+    shares: Vec<PingPong<T>>,
+}
+
+/// One thread's ping-pong activations, and room for the last layer's outputs.
+#[derive(Clone, Debug)]
+pub struct PingPong<T> {
     ping: Vec<T>,
     pong: Vec<T>,
+    last: Vec<T>,
 }
 
 impl<T: Scalar> PredictWorkspace<T> {
     fn new(mlp: &Mlp<T>, capacity: usize) -> Self {
         let rows = capacity.clamp(1, PREDICT_CHUNK_ROWS);
         let widest = mlp.spec.hidden.iter().copied().max().unwrap_or(0);
-        Self {
-            rows,
-            ping: vec![T::ZERO; rows * widest],
-            pong: vec![T::ZERO; rows * widest],
-        }
+        let shares = (0..mlp.gemm.shares())
+            .map(|_| PingPong {
+                ping: vec![T::ZERO; rows * widest],
+                pong: vec![T::ZERO; rows * widest],
+                last: vec![T::ZERO; rows * mlp.spec.outputs],
+            })
+            .collect();
+        Self { rows, shares }
     }
 
     /// Rows of one member pushed through all layers at once.

@@ -12,6 +12,7 @@
 pub mod activation;
 pub mod adam;
 pub mod dense;
+pub mod disjoint;
 pub mod ensemble;
 pub mod error;
 pub mod export;
