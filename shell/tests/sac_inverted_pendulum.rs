@@ -1,12 +1,12 @@
-//! Issue 5 acceptance: SAC (default networks and hyperparameters) solves InvertedPendulum-v5 —
-//! an evaluation of the deterministic policy returns 1000, the 1000-step time limit, within
-//! 15 000 env steps, with a fixed seed.
+//! Issue 5 acceptance: SAC solves InvertedPendulum-v5 — an evaluation of the deterministic
+//! policy returns 1000, the 1000-step time limit — within 15 000 env steps, with a fixed seed.
 //!
-//! 1 000 random steps first (MBPO's pendulum preset uses 500; SB3's default is 100), evaluation
-//! every 1 000 steps over 5 episodes, and the run stops at the first evaluation whose mean is
-//! 1000 (`train.stop_at_return`), which keeps the test inside the CI budget.
+//! The run uses the preset `configs/sac/InvertedPendulum-v5.toml`: SAC's default networks and
+//! hyperparameters except CleanRL's learning rates for the critics and α (1e-3), 1 000 random
+//! steps, evaluation every 1 000 steps over 5 episodes, and a stop at the first evaluation whose
+//! mean is 1000 (`train.stop_at_return`), which keeps the test inside the CI budget.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn tmp(name: &str) -> PathBuf {
@@ -18,25 +18,15 @@ fn tmp(name: &str) -> PathBuf {
 #[test]
 fn sac_solves_inverted_pendulum_within_15000_steps() {
     let out = tmp("pendulum");
+    let preset =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/sac/InvertedPendulum-v5.toml");
     let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
         .args([
             "train",
-            "--algo",
-            "sac",
-            "--env",
-            "InvertedPendulum-v5",
-            "--steps",
-            "15000",
+            "--config",
+            preset.to_str().unwrap(),
             "--seed",
             "1",
-            "--set",
-            "train.init_steps=1000",
-            "--set",
-            "train.eval_interval=1000",
-            "--set",
-            "train.eval_episodes=5",
-            "--set",
-            "train.stop_at_return=1000",
             "--quiet",
             "--out",
             out.to_str().unwrap(),
@@ -61,6 +51,8 @@ fn sac_solves_inverted_pendulum_within_15000_steps() {
         matches!(solved, Some((step, _)) if *step <= 15_000),
         "no evaluation reached 1000 within 15 000 steps: {rows:?}"
     );
+    let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(config.contains("steps = 15000") && config.contains("hidden = [256, 256]"));
     let progress = std::fs::read_to_string(out.join("progress.csv")).unwrap();
     assert!(progress.starts_with(
         "step,episode,episode/return,episode/length,episode/terminated,train/critic_loss"
