@@ -2,6 +2,7 @@
 //! algorithms, CLI.
 
 pub mod env;
+pub mod export;
 pub mod model;
 pub mod nn;
 pub mod report;

@@ -18,13 +18,36 @@ fn tmp(name: &str) -> PathBuf {
 
 fn train(algo: &str, seed: u64, steps: u64, out: &Path, extra: &[&str]) {
     let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
-        .args(["train", "--algo", algo, "--env", "InvertedPendulum-v5", "--steps", &steps.to_string()])
-        .args(["--seed", &seed.to_string(), "--quiet", "--out", out.to_str().unwrap()])
-        .args(["--set", "model_based.rollout_batch=10000", "--set", "train.eval_episodes=5"])
+        .args([
+            "train",
+            "--algo",
+            algo,
+            "--env",
+            "InvertedPendulum-v5",
+            "--steps",
+            &steps.to_string(),
+        ])
+        .args([
+            "--seed",
+            &seed.to_string(),
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args([
+            "--set",
+            "model_based.rollout_batch=10000",
+            "--set",
+            "train.eval_episodes=5",
+        ])
         .args(extra)
         .output()
         .expect("run dembpo");
-    assert!(o.status.success(), "{algo}: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{algo}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 /// `(step, value)` of `column` in a CSV file.
@@ -34,27 +57,48 @@ fn column(path: &Path, name: &str) -> Vec<(u64, f64)> {
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let (s, c) = (
         header.iter().position(|h| *h == "step").unwrap(),
-        header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("{name} not in {header:?}")),
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("{name} not in {header:?}")),
     );
     lines
         .map(|l| {
             let cells: Vec<&str> = l.split(',').collect();
-            (cells[s].parse().unwrap(), cells[c].parse().unwrap_or(f64::NAN))
+            (
+                cells[s].parse().unwrap(),
+                cells[c].parse().unwrap_or(f64::NAN),
+            )
         })
         .collect()
 }
 
 fn solves(algo: &str, seed: u64) {
     let out = tmp(algo);
-    train(algo, seed, 5000, &out, &["--set", "train.stop_at_return=1000"]);
+    train(
+        algo,
+        seed,
+        5000,
+        &out,
+        &["--set", "train.stop_at_return=1000"],
+    );
     let evals = column(&out.join("eval.csv"), "eval/return");
     println!("{algo} evaluations (step, mean return): {evals:?}");
     let solved = evals.iter().find(|(_, r)| *r >= 1000.0);
-    assert!(solved.is_some_and(|(s, _)| *s <= 5000), "{algo} did not reach 1000 within 5000 steps: {evals:?}");
+    assert!(
+        solved.is_some_and(|(s, _)| *s <= 5000),
+        "{algo} did not reach 1000 within 5000 steps: {evals:?}"
+    );
     // Model rounds ran, every 250 steps from the end of the 500 random steps.
     let rounds = column(&out.join("model.csv"), "model/epochs");
     assert!(!rounds.is_empty());
-    assert!(rounds.iter().enumerate().all(|(i, (step, _))| *step == 500 + 250 * i as u64), "{rounds:?}");
+    assert!(
+        rounds
+            .iter()
+            .enumerate()
+            .all(|(i, (step, _))| *step == 500 + 250 * i as u64),
+        "{rounds:?}"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -106,13 +150,19 @@ fn model_based_runs_repeat_byte_for_byte() {
     tiny(&a, 3);
     tiny(&b, 3);
     for file in ["progress.csv", "eval.csv", "model.csv"] {
-        let (x, y) = (std::fs::read(a.join(file)).unwrap(), std::fs::read(b.join(file)).unwrap());
+        let (x, y) = (
+            std::fs::read(a.join(file)).unwrap(),
+            std::fs::read(b.join(file)).unwrap(),
+        );
         assert!(x == y, "{file} differs between two runs with the same seed");
     }
     // And a different seed gives a different run.
     let c = tmp("det-c");
     tiny(&c, 4);
-    assert_ne!(std::fs::read(a.join("progress.csv")).unwrap(), std::fs::read(c.join("progress.csv")).unwrap());
+    assert_ne!(
+        std::fs::read(a.join("progress.csv")).unwrap(),
+        std::fs::read(c.join("progress.csv")).unwrap()
+    );
 
     // The model pool never exceeds its capacity: 1 epoch of 100 steps / 100 per round × 300
     // starts × 4 steps = 1200 transitions.
@@ -124,7 +174,11 @@ fn model_based_runs_repeat_byte_for_byte() {
     let h = column(&a.join("model.csv"), "rollout/horizon");
     for (step, horizon) in &h {
         let epoch = step / 100;
-        let want = if epoch <= 1 { 1.0 } else { (1.0 + ((epoch - 1) as f64 / 2.0).min(1.0) * 3.0).floor() };
+        let want = if epoch <= 1 {
+            1.0
+        } else {
+            (1.0 + ((epoch - 1) as f64 / 2.0).min(1.0) * 3.0).floor()
+        };
         assert_eq!(*horizon, want, "step {step}");
     }
     // λ(t): none in round 0 (no stage 2), then 0.8·e^{−0.005 t} + 0.2·(1 − e^{−0.005 t}).
@@ -132,7 +186,10 @@ fn model_based_runs_repeat_byte_for_byte() {
     assert!(lambda[0].1.is_nan(), "no stage 2 in the first round");
     for (t, (_, l)) in lambda.iter().enumerate().skip(1) {
         let d = (-0.005 * t as f64).exp();
-        assert!((l - (0.8 * d + 0.2 * (1.0 - d))).abs() < 1e-12, "round {t}: {l}");
+        assert!(
+            (l - (0.8 * d + 0.2 * (1.0 - d))).abs() < 1e-12,
+            "round {t}: {l}"
+        );
     }
     // Both directions contributed to the pool.
     let back = column(&a.join("model.csv"), "rollout/pool_backward_fraction");

@@ -94,10 +94,7 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let out = tmp("bad");
     let out = out.to_str().unwrap();
     let cases: [(&[&str], &str); 5] = [
-        (
-            &["--algo", "ppo"],
-            "error: unknown algorithm 'ppo'",
-        ),
+        (&["--algo", "ppo"], "error: unknown algorithm 'ppo'"),
         (&["--set", "train.init_step=3"], "unknown field `init_step`"),
         (&["--set", "steps=0"], "error: steps must be at least 1"),
         (&["--set", "nonsense"], "expected key=value"),

@@ -1,6 +1,7 @@
 //! Subcommands and argument definitions.
 
 mod env_cmd;
+mod eval;
 mod experiment;
 mod plot;
 mod train;
@@ -31,6 +32,10 @@ pub enum Command {
     Plot(plot::PlotArgs),
     /// Run one of the paper's studies (many seeds and variants, resumable) and plot it.
     Experiment(experiment::ExperimentArgs),
+    /// Evaluate a trained policy through dembpo-core's inference (deterministic, mean ± std).
+    Eval(eval::EvalArgs),
+    /// Copy a run's networks out: core weight format (.dcw) and safetensors.
+    Export(eval::ExportArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -39,6 +44,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Plot(args) => plot::run(args),
         Command::Experiment(args) => experiment::run(args),
+        Command::Eval(args) => eval::eval(args),
+        Command::Export(args) => eval::export(args),
     }
 }
 

@@ -1038,6 +1038,21 @@ impl FromRngStream for Xoshiro256PlusPlus {
 }
 
 impl Learner for ModelBasedLearner {
+    fn export(&self, spec: &EnvSpec) -> Result<Vec<crate::export::NetworkFile>, TrainError> {
+        use crate::export::{actor_file, ensemble_file, reverse_file};
+        let mut nets = vec![
+            actor_file(&self.sac, spec)?,
+            ensemble_file("forward_model", &self.forward)?,
+        ];
+        if let Some(b) = &self.backward {
+            nets.push(ensemble_file("backward_model", b)?);
+        }
+        if let Some(r) = &self.reverse {
+            nets.push(reverse_file(r, spec.obs_dim)?);
+        }
+        Ok(nets)
+    }
+
     fn metric_names(&self) -> Vec<&'static str> {
         let mut names = UpdateStats::METRIC_NAMES.to_vec();
         if self.reverse.is_some() {

@@ -143,6 +143,12 @@ pub trait Learner {
     fn explore_into(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), TrainError>;
     /// The evaluation action in [−1, 1]ᴬ (deterministic).
     fn exploit_into(&mut self, obs: &[f32], action: &mut [f32]) -> Result<(), TrainError>;
+    /// The trained networks, written into the run folder's `weights/` at the end (none by
+    /// default).
+    fn export(&self, spec: &EnvSpec) -> Result<Vec<crate::export::NetworkFile>, TrainError> {
+        let _ = spec;
+        Ok(Vec::new())
+    }
     /// Runs after env step `step` (1-based) stored its transition in `replay`.
     fn after_step(
         &mut self,
@@ -238,6 +244,9 @@ impl SacLearner {
 }
 
 impl Learner for SacLearner {
+    fn export(&self, spec: &EnvSpec) -> Result<Vec<crate::export::NetworkFile>, TrainError> {
+        Ok(vec![crate::export::actor_file(&self.sac, spec)?])
+    }
     fn metric_names(&self) -> Vec<&'static str> {
         super::sac::UpdateStats::METRIC_NAMES.to_vec()
     }
@@ -559,6 +568,21 @@ pub fn train_with_learner(
         }
     }
     bar.finish_and_clear();
+    // The trained networks, in the core's format and as safetensors.
+    let nets = learner.export(&spec)?;
+    if !nets.is_empty() {
+        let dir = run.path().join("weights");
+        crate::export::write_network_files(
+            &dir,
+            &nets,
+            &[("env", &config.env), ("algo", config.algo.name())],
+        )
+        .map_err(|source| RunDirError::Io {
+            what: "cannot write weights into",
+            path: dir.clone(),
+            source,
+        })?;
+    }
     Ok(Summary {
         steps: steps_done,
         episodes: episode,

@@ -1,0 +1,220 @@
+//! `dembpo eval` and `dembpo export`: what happens to a trained run.
+//!
+//! Evaluation always goes through `dembpo-core`'s inference on the exported actor (`.dcw`), the
+//! same code a controller runs — so `dembpo eval --policy FILE` proves the firmware path end to
+//! end, and `dembpo eval --run DIR` is that path on the run's own export.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::Args;
+use dembpo::env::{Env, EnvOptions, make_env_with};
+use dembpo::rl::config::TrainConfig;
+use dembpo_core::TanhGaussianActor;
+
+use super::bad_input;
+
+/// Capacities of the core actor used here: up to 8 layers of width ≤ 1024 (Humanoid's 348-dim
+/// observation and SAC's 256-wide layers fit).
+type Actor<'a> = TanhGaussianActor<'a, 8, 1024>;
+
+/// Episode seeds of `dembpo eval`: the same offset the training loop's evaluations use, so the
+/// numbers are comparable with `eval.csv`.
+const EVAL_SEED_OFFSET: u64 = dembpo::rl::train::EVAL_SEED_OFFSET;
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// A run folder: its configuration names the environment, `weights/actor.dcw` the policy.
+    #[arg(long, conflicts_with = "policy", required_unless_present = "policy")]
+    pub run: Option<PathBuf>,
+    /// An exported policy in the core's weight format (needs --env).
+    #[arg(long, requires = "env")]
+    pub policy: Option<PathBuf>,
+    /// Gymnasium id (with --policy).
+    #[arg(long)]
+    pub env: Option<String>,
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The run folder to export.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Folder to write the networks into (`.dcw` for dembpo-core, `.safetensors` for Python).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+fn read_config(run: &Path) -> anyhow::Result<TrainConfig> {
+    let path = run.join("config.toml");
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        bad_input(format!(
+            "{} is not a run folder (cannot read {}: {e})",
+            run.display(),
+            path.display()
+        ))
+    })?;
+    toml::from_str(&text).map_err(|e| bad_input(format!("{}: {}", path.display(), e.message())))
+}
+
+fn load_blob(path: &Path) -> anyhow::Result<Vec<u8>> {
+    std::fs::read(path)
+        .map_err(|e| bad_input(format!("cannot read policy {}: {e}", path.display())))
+}
+
+/// Deterministic episodes of the core actor in `env`: (mean, std, returns).
+fn run_episodes(
+    actor: &mut Actor<'_>,
+    env: &mut dyn Env,
+    episodes: usize,
+    seed: u64,
+) -> anyhow::Result<Vec<f64>> {
+    let spec = env.spec().clone();
+    let mut obs = vec![0.0f64; spec.obs_dim];
+    let mut obs32 = vec![0.0f32; spec.obs_dim];
+    let (mut a, mut a_env) = (vec![0.0f32; spec.act_dim], vec![0.0f32; spec.act_dim]);
+    let mut a64 = vec![0.0f64; spec.act_dim];
+    let mut returns = Vec::with_capacity(episodes);
+    for i in 0..episodes {
+        env.reset_into(Some(seed + EVAL_SEED_OFFSET + i as u64), &mut obs)?;
+        let mut ret = 0.0;
+        loop {
+            for (o, v) in obs32.iter_mut().zip(&obs) {
+                *o = *v as f32;
+            }
+            actor
+                .act_deterministic_into(&obs32, &mut a)
+                .map_err(|e| anyhow::anyhow!("core inference: {e}"))?;
+            actor
+                .to_env_units_into(&a, &mut a_env)
+                .map_err(|e| anyhow::anyhow!("core inference: {e}"))?;
+            for (d, s) in a64.iter_mut().zip(&a_env) {
+                *d = f64::from(*s);
+            }
+            let info = env.step_into(&a64, &mut obs)?;
+            ret += info.reward;
+            if info.terminated || info.truncated {
+                break;
+            }
+        }
+        returns.push(ret);
+    }
+    Ok(returns)
+}
+
+/// The environment an actor fits: Gymnasium's default observation, or MBPO's truncated one
+/// (Ant, Humanoid) when the actor's input size says so.
+fn env_for(id: &str, state_dim: usize, preferred: EnvOptions) -> anyhow::Result<Box<dyn Env>> {
+    for opts in [
+        preferred,
+        EnvOptions::default(),
+        EnvOptions::mbpo_truncated(id),
+    ] {
+        let env = make_env_with(id, &opts)?;
+        if env.spec().obs_dim == state_dim {
+            return Ok(env);
+        }
+    }
+    let full = make_env_with(id, &EnvOptions::default())?.spec().obs_dim;
+    Err(bad_input(format!(
+        "the policy reads {state_dim} observation values, {id} gives {full}"
+    )))
+}
+
+pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
+    if args.episodes == 0 {
+        return Err(bad_input("--episodes must be at least 1"));
+    }
+    let (blob_path, env_id, opts) = match (&args.run, &args.policy) {
+        (Some(run), _) => {
+            let cfg = read_config(run)?;
+            let opts = cfg.observation.env_options(&cfg.env);
+            (run.join("weights/actor.dcw"), cfg.env, opts)
+        }
+        (None, Some(policy)) => (
+            policy.clone(),
+            args.env.clone().expect("clap requires --env"),
+            EnvOptions::default(),
+        ),
+        (None, None) => unreachable!("clap requires --run or --policy"),
+    };
+    if args.run.is_some() && !blob_path.is_file() {
+        return Err(bad_input(format!(
+            "{} has no exported policy ({} is missing; runs write it when training ends)",
+            args.run.as_ref().unwrap().display(),
+            blob_path.display()
+        )));
+    }
+    let blob = load_blob(&blob_path)?;
+    let mut actor = Actor::from_blob(&blob).map_err(|e| {
+        bad_input(format!(
+            "{} is not a valid dembpo policy: {e}",
+            blob_path.display()
+        ))
+    })?;
+    let mut env = env_for(&env_id, actor.state_dim(), opts)?;
+    if env.spec().act_dim != actor.action_dim() {
+        return Err(bad_input(format!(
+            "the policy outputs {} action values, {env_id} takes {}",
+            actor.action_dim(),
+            env.spec().act_dim
+        )));
+    }
+    let returns = run_episodes(&mut actor, env.as_mut(), args.episodes, args.seed)?;
+    let n = returns.len() as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+    println!(
+        "{env_id}: return {mean:.1} ± {std:.1} over {} deterministic episodes (policy {} through dembpo-core, {} bytes)",
+        returns.len(),
+        blob_path.display(),
+        blob.len()
+    );
+    Ok(())
+}
+
+pub fn export(args: ExportArgs) -> anyhow::Result<()> {
+    read_config(&args.run)?;
+    let weights = args.run.join("weights");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&weights)
+        .map_err(|_| {
+            bad_input(format!(
+                "{} has no weights/ folder: the run has not finished",
+                args.run.display()
+            ))
+        })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            matches!(
+                p.extension().and_then(|e| e.to_str()),
+                Some("dcw" | "safetensors")
+            )
+        })
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(bad_input(format!(
+            "{} holds no exported networks",
+            weights.display()
+        )));
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    for f in &files {
+        let bytes = std::fs::read(f).with_context(|| format!("cannot read {}", f.display()))?;
+        if f.extension().and_then(|e| e.to_str()) == Some("dcw") {
+            // Check every blob with the core's own parser before handing it out.
+            dembpo_core::weights::BlobView::<8>::parse(&bytes)
+                .map_err(|e| anyhow::anyhow!("{} does not parse: {e}", f.display()))?;
+        }
+        let dst = args.out.join(f.file_name().expect("files have names"));
+        dembpo::export::write_atomic(&dst, &bytes)
+            .with_context(|| format!("cannot write {}", dst.display()))?;
+        println!("{:>10} bytes  {}", bytes.len(), dst.display());
+    }
+    Ok(())
+}

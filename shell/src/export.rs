@@ -1,0 +1,296 @@
+//! Trained networks leave a run as files: each network in the core's weight format (`.dcw`,
+//! loaded by `dembpo-core` unchanged, e.g. with `include_bytes!` on a controller) and the same
+//! tensors as `.safetensors` for Python users (`safetensors.numpy.load_file`).
+//!
+//! The safetensors layout (huggingface/safetensors, format "version 0"): an 8-byte little-endian
+//! header length N, N bytes of JSON `{name: {"dtype": "F32", "shape": [...], "data_offsets":
+//! [begin, end]}, "__metadata__": {...}}`, then the raw little-endian data.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::env::EnvSpec;
+use crate::model::{DynamicsModel, reverse_policy::ReversePolicy};
+use crate::nn::export::{EnsembleExport, export_actor, export_ensemble, export_reverse};
+use crate::nn::{Mlp, NnError, Standardizer};
+use crate::rl::Sac;
+
+/// One named tensor: shape and row-major f32 values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tensor {
+    pub name: String,
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+/// A network as it leaves a run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetworkFile {
+    /// File stem: `actor`, `forward_model`, `backward_model`, `reverse_policy`.
+    pub name: &'static str,
+    /// The core's weight format.
+    pub blob: Vec<u8>,
+    pub tensors: Vec<Tensor>,
+}
+
+/// The layers of `mlp` as tensors `<prefix>.<member>.<layer>.weight` (`[out, in]`) and `.bias`
+/// (`[out]`); single-member networks drop the member index.
+pub fn mlp_tensors(prefix: &str, mlp: &Mlp<f32>) -> Vec<Tensor> {
+    let values = mlp.params().values();
+    let mut out = Vec::new();
+    for m in 0..mlp.members() {
+        let base = if mlp.members() == 1 {
+            prefix.to_string()
+        } else {
+            format!("{prefix}.{m}")
+        };
+        for (l, layer) in mlp.layers().iter().enumerate() {
+            out.push(Tensor {
+                name: format!("{base}.{l}.weight"),
+                shape: vec![layer.outputs(), layer.inputs()],
+                data: values[layer.weight().member_range(m)].to_vec(),
+            });
+            out.push(Tensor {
+                name: format!("{base}.{l}.bias"),
+                shape: vec![layer.outputs()],
+                data: values[layer.bias().member_range(m)].to_vec(),
+            });
+        }
+    }
+    out
+}
+
+/// A standardiser as `<prefix>.mean` and `<prefix>.std`.
+pub fn norm_tensors(prefix: &str, norm: &Standardizer<f32>) -> Vec<Tensor> {
+    vec![
+        Tensor {
+            name: format!("{prefix}.mean"),
+            shape: vec![norm.dim()],
+            data: norm.mean().to_vec(),
+        },
+        Tensor {
+            name: format!("{prefix}.std"),
+            shape: vec![norm.dim()],
+            data: norm.std().to_vec(),
+        },
+    ]
+}
+
+/// `env = offset + scale · a` for the environment's box.
+pub fn action_scale_offset(spec: &EnvSpec) -> (Vec<f32>, Vec<f32>) {
+    let scale = spec
+        .action_low
+        .iter()
+        .zip(&spec.action_high)
+        .map(|(l, h)| ((h - l) / 2.0) as f32)
+        .collect();
+    let offset = spec
+        .action_low
+        .iter()
+        .zip(&spec.action_high)
+        .map(|(l, h)| ((h + l) / 2.0) as f32)
+        .collect();
+    (scale, offset)
+}
+
+/// SAC's actor (raw observations: an identity input standardiser).
+pub fn actor_file(sac: &Sac, spec: &EnvSpec) -> Result<NetworkFile, NnError> {
+    let (scale, offset) = action_scale_offset(spec);
+    let identity = Standardizer::identity(spec.obs_dim);
+    let blob = export_actor(sac.actor(), &identity, &scale, &offset)?;
+    let mut tensors = mlp_tensors("actor", sac.actor());
+    tensors.push(Tensor {
+        name: "actor.action_scale".into(),
+        shape: vec![scale.len()],
+        data: scale,
+    });
+    tensors.push(Tensor {
+        name: "actor.action_offset".into(),
+        shape: vec![offset.len()],
+        data: offset,
+    });
+    Ok(NetworkFile {
+        name: "actor",
+        blob,
+        tensors,
+    })
+}
+
+/// A dynamics ensemble with its normalisers, learned log-variance bounds and elites.
+pub fn ensemble_file(name: &'static str, model: &DynamicsModel) -> Result<NetworkFile, NnError> {
+    let elites: Vec<u16> = model.elites().iter().map(|&e| e as u16).collect();
+    let meta = EnsembleExport {
+        state_dim: model.obs_dim(),
+        action_dim: model.act_dim(),
+        direction: model.config().direction,
+        input: model.input_norm(),
+        target: model.target_norm(),
+        elites: &elites,
+    };
+    let blob = export_ensemble(model.ensemble(), &meta)?;
+    let mut tensors = mlp_tensors(name, model.ensemble().mlp());
+    tensors.extend(norm_tensors(&format!("{name}.input"), model.input_norm()));
+    tensors.extend(norm_tensors(&format!("{name}.target"), model.target_norm()));
+    if let crate::nn::LogvarBounds::Learnable { max, min } = model.ensemble().head().bounds() {
+        let p = model.ensemble().params();
+        let (e, d) = (model.config().members, model.targets());
+        tensors.push(Tensor {
+            name: format!("{name}.max_logvar"),
+            shape: vec![e, d],
+            data: p.value(max).to_vec(),
+        });
+        tensors.push(Tensor {
+            name: format!("{name}.min_logvar"),
+            shape: vec![e, d],
+            data: p.value(min).to_vec(),
+        });
+    }
+    tensors.push(Tensor {
+        name: format!("{name}.elites"),
+        shape: vec![elites.len()],
+        data: elites.iter().map(|&e| f32::from(e)).collect(),
+    });
+    Ok(NetworkFile {
+        name,
+        blob,
+        tensors,
+    })
+}
+
+/// The reverse policy (raw next states: an identity input standardiser).
+pub fn reverse_file(policy: &ReversePolicy, obs_dim: usize) -> Result<NetworkFile, NnError> {
+    let identity = Standardizer::identity(obs_dim);
+    let blob = export_reverse(policy.mlp(), policy.head(), &identity)?;
+    Ok(NetworkFile {
+        name: "reverse_policy",
+        blob,
+        tensors: mlp_tensors("reverse_policy", policy.mlp()),
+    })
+}
+
+fn json_string(s: &str) -> String {
+    let mut out = String::from("\"");
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if (c as u32) < 0x20 => {
+                let _ = write!(out, "\\u{:04x}", c as u32);
+            }
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+/// Serialises `tensors` (in order) with string `metadata`.
+pub fn safetensors_bytes(tensors: &[Tensor], metadata: &[(&str, &str)]) -> Vec<u8> {
+    let mut header = String::from("{");
+    if !metadata.is_empty() {
+        header.push_str("\"__metadata__\":{");
+        for (i, (k, v)) in metadata.iter().enumerate() {
+            if i > 0 {
+                header.push(',');
+            }
+            let _ = write!(header, "{}:{}", json_string(k), json_string(v));
+        }
+        header.push('}');
+    }
+    let mut offset = 0usize;
+    for (i, t) in tensors.iter().enumerate() {
+        if i > 0 || !metadata.is_empty() {
+            header.push(',');
+        }
+        let end = offset + 4 * t.data.len();
+        let shape: Vec<String> = t.shape.iter().map(usize::to_string).collect();
+        let _ = write!(
+            header,
+            "{}:{{\"dtype\":\"F32\",\"shape\":[{}],\"data_offsets\":[{offset},{end}]}}",
+            json_string(&t.name),
+            shape.join(",")
+        );
+        offset = end;
+    }
+    header.push('}');
+    // The data starts 8-byte aligned: pad the header with spaces (allowed by the format).
+    while (8 + header.len()) % 8 != 0 {
+        header.push(' ');
+    }
+    let mut out = Vec::with_capacity(8 + header.len() + offset);
+    out.extend_from_slice(&(header.len() as u64).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    for t in tensors {
+        for v in &t.data {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    out
+}
+
+/// Writes `<dir>/<name>.dcw` and `<dir>/<name>.safetensors` for every network, atomically each
+/// (temporary file, then rename), so a crash never leaves half a weight file.
+pub fn write_network_files(
+    dir: &Path,
+    nets: &[NetworkFile],
+    metadata: &[(&str, &str)],
+) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    for n in nets {
+        write_atomic(&dir.join(format!("{}.dcw", n.name)), &n.blob)?;
+        write_atomic(
+            &dir.join(format!("{}.safetensors", n.name)),
+            &safetensors_bytes(&n.tensors, metadata),
+        )?;
+    }
+    Ok(())
+}
+
+/// Write to `<path>.tmp`, sync, rename over `path`.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn safetensors_layout() {
+        let t = vec![
+            Tensor {
+                name: "a.0.weight".into(),
+                shape: vec![2, 1],
+                data: vec![1.0, 2.0],
+            },
+            Tensor {
+                name: "a.0.bias".into(),
+                shape: vec![2],
+                data: vec![-1.0, 0.5],
+            },
+        ];
+        let bytes = safetensors_bytes(&t, &[("format", "dembpo")]);
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        assert_eq!((8 + n) % 8, 0);
+        let header = std::str::from_utf8(&bytes[8..8 + n]).unwrap().trim_end();
+        assert_eq!(
+            header,
+            "{\"__metadata__\":{\"format\":\"dembpo\"},\"a.0.weight\":{\"dtype\":\"F32\",\"shape\":[2,1],\"data_offsets\":[0,8]},\
+             \"a.0.bias\":{\"dtype\":\"F32\",\"shape\":[2],\"data_offsets\":[8,16]}}"
+        );
+        let data = &bytes[8 + n..];
+        assert_eq!(data.len(), 16);
+        assert_eq!(f32::from_le_bytes(data[12..16].try_into().unwrap()), 0.5);
+        assert_eq!(json_string("q\"\\\n"), "\"q\\\"\\\\\\u000a\"");
+    }
+}
