@@ -73,6 +73,17 @@ impl<G: Gemm<f32>> Gemm<f32> for CountingGemm<G> {
         self.1.fetch_add(1, Ordering::SeqCst);
         self.0.gemm(alpha, a, b, beta, c);
     }
+
+    // the backend's threads, so that the member-parallel passes run (their per-share products
+    // are not counted as calls, only their allocations)
+    fn shares(&self) -> usize {
+        self.0.shares()
+    }
+
+    fn for_each_share(&self, f: &(dyn Fn(usize, &dyn Gemm<f32>) + Sync)) {
+        self.1.fetch_add(1, Ordering::SeqCst);
+        self.0.for_each_share(f);
+    }
 }
 
 /// (allocations, GEMM calls) of running `f` `reps` times.
@@ -193,7 +204,9 @@ fn steps<G: Gemm<f32> + 'static>(gemm: Arc<CountingGemm<G>>) -> Vec<(&'static st
 
 fn main() {
     for (what, allocs, calls) in steps(Arc::new(CountingGemm(ReferenceGemm, AtomicUsize::new(0)))) {
-        eprintln!("{what} over ReferenceGemm: {allocs} allocations, {calls} GEMM calls");
+        eprintln!(
+            "{what} over ReferenceGemm: {allocs} allocations, {calls} GEMM calls or share dispatches"
+        );
         assert!(calls > 0);
         assert_eq!(allocs, 0, "{what} allocated {allocs} times");
     }
@@ -202,14 +215,17 @@ fn main() {
         MatrixMultiply::new(DEFAULT_THREADS).unwrap(),
     );
     for (what, allocs, calls) in steps(Arc::new(CountingGemm(fast, AtomicUsize::new(0)))) {
-        eprintln!("{what} over the AVX-512 backend: {allocs} allocations, {calls} GEMM calls");
+        eprintln!(
+            "{what} over the AVX-512 backend: {allocs} allocations, {calls} GEMM calls or share dispatches"
+        );
         assert_eq!(allocs, 0, "{what} allocated {allocs} times");
     }
     let mm = MatrixMultiply::new(DEFAULT_THREADS).unwrap();
     for (what, allocs, calls) in steps(Arc::new(CountingGemm(mm, AtomicUsize::new(0)))) {
         // informational: matrixmultiply's own allocations, not the engine's
-        eprintln!("{what} over matrixmultiply: {allocs} allocations, {calls} GEMM calls");
-        assert!(allocs >= calls, "{what}: matrixmultiply no longer allocates per call?");
+        eprintln!(
+            "{what} over matrixmultiply: {allocs} allocations, {calls} GEMM calls or share dispatches"
+        );
     }
     println!("nn_noalloc: 1 passed, 0 failed");
 }

@@ -146,6 +146,50 @@ impl Dense {
         );
     }
 
+    /// The backward pass of member `member` alone, on slices: `x` `[rows][in]`, `dy`
+    /// `[rows][out]`; accumulates into `grad_weight` (`[out][in]`) and `grad_bias` (`[out]`) when
+    /// given, and writes `dx` (`[rows][in]`) when given.
+    #[allow(clippy::too_many_arguments)]
+    pub fn backward_member<T: Scalar>(
+        &self,
+        gemm: &dyn Gemm<T>,
+        weight: &[T],
+        x: &[T],
+        dy: &[T],
+        grads: Option<(&mut [T], &mut [T])>,
+        dx: Option<&mut [T]>,
+    ) {
+        let (inp, out) = (self.inputs, self.outputs);
+        let rows = dy.len() / out;
+        assert!(
+            x.len() == rows * inp && dy.len() == rows * out,
+            "dense member shapes"
+        );
+        if let Some((gw, gb)) = grads {
+            gemm.gemm(
+                T::ONE,
+                MatRef::row_major(dy, rows, out).t(),
+                MatRef::row_major(x, rows, inp),
+                T::ONE,
+                MatMut::row_major(gw, out, inp),
+            );
+            for row in dy.chunks_exact(out) {
+                for (g, d) in gb.iter_mut().zip(row) {
+                    *g += *d;
+                }
+            }
+        }
+        if let Some(dx) = dx {
+            gemm.gemm(
+                T::ONE,
+                MatRef::row_major(dy, rows, out),
+                MatRef::row_major(weight, out, inp),
+                T::ZERO,
+                MatMut::row_major(dx, rows, inp),
+            );
+        }
+    }
+
     /// Given `dy` = ∂L/∂y (`[E][batch][out]`) and the forward input `x`: accumulates
     /// ∂L/∂W_e += dy_eᵀ·x_e and ∂L/∂b_e += Σ_rows dy_e into `params`' gradients when
     /// `param_grads`, and writes ∂L/∂x = dy_e·W_e into `dx` when given (summed over members for a

@@ -431,4 +431,30 @@ mod tests {
             assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{a} vs {b}");
         }
     }
+
+    #[test]
+    fn member_parallel_steps_match_the_sequential_ones() {
+        let spec = EnsembleSpec::mbpo(7, 14, 12);
+        let run = |gemm: Arc<dyn Gemm<f32>>| {
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(21);
+            let mut ens = GaussianEnsemble::<f32>::new(&spec, gemm, &mut rng).unwrap();
+            let mut x = vec![0.0f32; 7 * 64 * 14];
+            let mut y = vec![0.0f32; 7 * 64 * 12];
+            fill_uniform(&mut x, 2.0, &mut rng);
+            fill_uniform(&mut y, 1.0, &mut rng);
+            let mut ws = ens.workspace(64);
+            let mut adam = Adam::new(AdamConfig::with_lr(1e-3), ens.params());
+            for _ in 0..3 {
+                ens.nll_step_with_workspace(&x, &y, &mut ws, &mut adam)
+                    .unwrap();
+            }
+            ens.params().values().to_vec()
+        };
+        let threads = crate::nn::gemm::DEFAULT_THREADS;
+        let parallel = run(crate::nn::gemm::default_f32(threads).unwrap());
+        let sequential = run(Arc::new(crate::nn::MatrixMultiply::new(threads).unwrap()));
+        for (a, b) in parallel.iter().zip(&sequential) {
+            assert!((a - b).abs() <= 1e-5, "{a} vs {b}");
+        }
+    }
 }

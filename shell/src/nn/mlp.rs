@@ -235,6 +235,11 @@ impl<T: Scalar> Mlp<T> {
         ws.input[..x.len()].copy_from_slice(x);
         ws.input_len = x.len();
         let members = self.spec.members;
+        if self.members_in_parallel() {
+            self.forward_members_in_parallel(ws);
+            let last = self.layers.len() - 1;
+            return Ok(&ws.outputs[last][..members * batch * self.spec.outputs]);
+        }
         for (l, layer) in self.layers.iter().enumerate() {
             let n = members * batch * layer.outputs();
             let (before, after) = ws.outputs.split_at_mut(l);
@@ -280,6 +285,10 @@ impl<T: Scalar> Mlp<T> {
                 got: dy.len(),
             });
         }
+        if self.members_in_parallel() {
+            self.backward_members_in_parallel(dy, ws, what);
+            return Ok(());
+        }
         ws.grad[..n_out].copy_from_slice(dy);
         for l in (0..self.layers.len()).rev() {
             let layer = self.layers[l];
@@ -319,6 +328,128 @@ impl<T: Scalar> Mlp<T> {
             std::mem::swap(&mut ws.grad, &mut ws.grad_next);
         }
         Ok(())
+    }
+
+    /// Whether training passes run whole members on the backend's threads (each member on one
+    /// thread, all its layers, single-threaded GEMMs) rather than splitting every product.
+    fn members_in_parallel(&self) -> bool {
+        self.spec.members > 1
+            && self.spec.input_layout == InputLayout::PerMember
+            && self.gemm.shares() > 1
+            && self.layers.len() <= MAX_PARALLEL_LAYERS
+    }
+
+    /// [`Mlp::forward_with_workspace`] with members dealt round-robin to the shares.
+    fn forward_members_in_parallel(&self, ws: &mut MlpWorkspace<T>) {
+        let batch = ws.batch;
+        let inputs = &ws.input[..ws.input_len];
+        let outputs = RawLayers::new(&mut ws.outputs);
+        let aux = RawLayers::new(&mut ws.aux);
+        let (members, shares) = (self.spec.members, self.gemm.shares());
+        self.gemm.for_each_share(&|share, gemm| {
+            for e in (share..members).step_by(shares) {
+                for (l, layer) in self.layers.iter().enumerate() {
+                    let (inp, out) = (layer.inputs(), layer.outputs());
+                    let stripe = e * batch * out..(e + 1) * batch * out;
+                    // SAFETY: member e's stripes are touched by this share alone.
+                    let (x_l, y, a) = unsafe {
+                        let x_l: &[T] = if l == 0 {
+                            &inputs[e * batch * inp..(e + 1) * batch * inp]
+                        } else {
+                            outputs.stripe(l - 1, e * batch * inp..(e + 1) * batch * inp)
+                        };
+                        let a = if aux.is_empty(l) {
+                            &mut [][..]
+                        } else {
+                            aux.stripe(l, stripe.clone())
+                        };
+                        (x_l, outputs.stripe(l, stripe), a)
+                    };
+                    layer.forward_member(gemm, &self.params, e, x_l, y);
+                    self.activation_after(l).forward_train_in_place(y, a);
+                }
+            }
+        });
+    }
+
+    /// [`Mlp::backward_with_workspace`] with members dealt round-robin to the shares; member `e`
+    /// uses the fixed stripe `e·B·widest..` of the two gradient buffers.
+    fn backward_members_in_parallel(&mut self, dy: &[T], ws: &mut MlpWorkspace<T>, what: Backward) {
+        let batch = ws.batch;
+        let widest = ws.grad.len() / (self.spec.members * ws.capacity).max(1);
+        let (members, shares) = (self.spec.members, self.gemm.shares());
+        let outw = self.spec.outputs;
+        let inputs = &ws.input[..ws.input_len];
+        let outputs = &ws.outputs;
+        let aux = &ws.aux;
+        let (grad, grad_next) = (
+            Disjoint::new(&mut ws.grad[..]),
+            Disjoint::new(&mut ws.grad_next[..]),
+        );
+        let input_grad = Disjoint::new(&mut ws.input_grad[..]);
+        let gemm = Arc::clone(&self.gemm);
+        let (values, param_grads) = self.params.values_and_grads_mut();
+        let values: &[T] = values;
+        let param_grads = Disjoint::new(param_grads);
+        let layers = &self.layers;
+        let activation = |l: usize| {
+            if l + 1 == layers.len() {
+                Activation::Identity
+            } else {
+                self.spec.activation
+            }
+        };
+        gemm.for_each_share(&|share, gemm| {
+            for e in (share..members).step_by(shares) {
+                let fixed = e * batch * widest..(e + 1) * batch * widest;
+                // SAFETY: member e's stripes of every buffer are touched by this share alone.
+                let (mut cur, mut next) =
+                    unsafe { (grad.range_mut(fixed.clone()), grad_next.range_mut(fixed)) };
+                cur[..batch * outw].copy_from_slice(&dy[e * batch * outw..(e + 1) * batch * outw]);
+                for l in (0..layers.len()).rev() {
+                    let layer = layers[l];
+                    let (inp, out) = (layer.inputs(), layer.outputs());
+                    let stripe = e * batch * out..(e + 1) * batch * out;
+                    let a: &[T] = if aux[l].is_empty() {
+                        &[]
+                    } else {
+                        &aux[l][stripe.clone()]
+                    };
+                    activation(l).backward_in_place(
+                        &mut cur[..batch * out],
+                        &outputs[l][stripe],
+                        a,
+                    );
+                    let x_stripe = e * batch * inp..(e + 1) * batch * inp;
+                    let x_l = if l == 0 {
+                        &inputs[x_stripe.clone()]
+                    } else {
+                        &outputs[l - 1][x_stripe.clone()]
+                    };
+                    let grads = what.params.then(|| unsafe {
+                        (
+                            param_grads.range_mut(layer.weight().member_range(e)),
+                            param_grads.range_mut(layer.bias().member_range(e)),
+                        )
+                    });
+                    let dx = if l == 0 {
+                        what.input
+                            .then(|| unsafe { input_grad.range_mut(x_stripe) })
+                    } else {
+                        Some(&mut next[..batch * inp])
+                    };
+                    layer.backward_member(
+                        gemm,
+                        &values[layer.weight().member_range(e)],
+                        x_l,
+                        &cur[..batch * out],
+                        grads,
+                        dx,
+                    );
+                    std::mem::swap(&mut cur, &mut next);
+                }
+            }
+        });
     }
 
     /// Inference: writes the outputs of `x` into `out` (`[E][B][out]`) without keeping
@@ -429,6 +560,49 @@ impl<T: Scalar> Mlp<T> {
                 std::mem::swap(&mut bufs.ping, &mut bufs.pong);
             }
         }
+    }
+}
+
+/// Most layers whose buffers the member-parallel training passes address (on the stack).
+const MAX_PARALLEL_LAYERS: usize = 16;
+
+/// Raw views of a workspace's per-layer buffers, so that the shares of a member-parallel pass
+/// can each borrow their own member's stripe of every layer.
+struct RawLayers<T> {
+    ptr: [*mut T; MAX_PARALLEL_LAYERS],
+    len: [usize; MAX_PARALLEL_LAYERS],
+}
+
+// SAFETY: stripes are handed out only through `stripe`, whose contract makes them disjoint.
+unsafe impl<T: Send> Sync for RawLayers<T> {}
+
+impl<T> RawLayers<T> {
+    fn new(buffers: &mut [Vec<T>]) -> Self {
+        let mut ptr = [std::ptr::null_mut(); MAX_PARALLEL_LAYERS];
+        let mut len = [0; MAX_PARALLEL_LAYERS];
+        for (l, b) in buffers.iter_mut().enumerate().take(MAX_PARALLEL_LAYERS) {
+            ptr[l] = b.as_mut_ptr();
+            len[l] = b.len();
+        }
+        Self { ptr, len }
+    }
+
+    fn is_empty(&self, layer: usize) -> bool {
+        self.len[layer] == 0
+    }
+
+    /// Elements `range` of layer `layer`'s buffer.
+    ///
+    /// # Safety
+    /// No two live borrows may overlap, and the buffers must outlive them.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn stripe(&self, layer: usize, range: std::ops::Range<usize>) -> &mut [T] {
+        assert!(
+            range.start <= range.end && range.end <= self.len[layer],
+            "stripe out of bounds"
+        );
+        // SAFETY: in bounds (checked); disjointness is the caller's contract.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr[layer].add(range.start), range.len()) }
     }
 }
 
@@ -550,10 +724,40 @@ mod tests {
     use rand::SeedableRng;
     use rand_xoshiro::Xoshiro256PlusPlus;
 
+    /// The reference GEMM presented as two shares (run one after the other), so that the
+    /// member-parallel passes are exercised in f64.
+    #[derive(Debug)]
+    struct TwoShares;
+
+    impl Gemm<f64> for TwoShares {
+        fn gemm(
+            &self,
+            alpha: f64,
+            a: crate::nn::MatRef<'_, f64>,
+            b: crate::nn::MatRef<'_, f64>,
+            beta: f64,
+            c: crate::nn::MatMut<'_, f64>,
+        ) {
+            ReferenceGemm.gemm(alpha, a, b, beta, c);
+        }
+        fn shares(&self) -> usize {
+            2
+        }
+        fn for_each_share(&self, f: &(dyn Fn(usize, &dyn Gemm<f64>) + Sync)) {
+            f(0, &ReferenceGemm);
+            f(1, &ReferenceGemm);
+        }
+    }
+
     fn check_mlp(spec: MlpSpec) {
+        check_mlp_on(spec.clone(), Arc::new(ReferenceGemm));
+        check_mlp_on(spec, Arc::new(TwoShares));
+    }
+
+    fn check_mlp_on(spec: MlpSpec, gemm: Arc<dyn Gemm<f64>>) {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
         let batch = 5;
-        let mut mlp = Mlp::<f64>::new(spec.clone(), Arc::new(ReferenceGemm), &mut rng).unwrap();
+        let mut mlp = Mlp::<f64>::new(spec.clone(), gemm, &mut rng).unwrap();
         let mut x = vec![
             0.0;
             spec.input_layout
