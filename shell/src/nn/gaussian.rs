@@ -311,7 +311,7 @@ mod tests {
         for raw in [-1e3, -20.0, -10.0, 0.0, 0.5, 3.0, 1e3] {
             // soft bounds: above min always, above max only by softplus(max − min) − (max − min)
             let lv = f64::soft_bound_logvar(raw, 0.5, -10.0);
-            assert!(lv >= -10.0 && lv < 0.5 + 3e-5, "{raw} → {lv}");
+            assert!((-10.0..0.5 + 3e-5).contains(&lv), "{raw} → {lv}");
         }
     }
 

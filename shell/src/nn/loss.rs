@@ -168,9 +168,7 @@ mod tests {
         let (p, t) = (wave(12, 0.0), wave(12, 1.0));
         let mut g = vec![0.0; 12];
         mse_with_grad(&p, &t, 0.5, &mut g);
-        assert_grad_close("mse", &p, &g, |p| {
-            mse_with_grad(p, &t, 0.5, &mut vec![0.0; 12])
-        });
+        assert_grad_close("mse", &p, &g, |p| mse_with_grad(p, &t, 0.5, &mut [0.0; 12]));
     }
 
     #[test]

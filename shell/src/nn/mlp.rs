@@ -494,7 +494,7 @@ impl<T: Scalar> Mlp<T> {
         &self,
         batch: usize,
         ws: &mut PredictWorkspace<T>,
-        f: &(dyn Fn(usize, std::ops::Range<usize>, &mut PingPong<T>, &dyn Gemm<T>) + Sync),
+        f: &ChunkTask<'_, T>,
     ) -> Result<(), NnError> {
         let shares = self.gemm.shares();
         if ws.shares.len() < shares {
@@ -562,6 +562,10 @@ impl<T: Scalar> Mlp<T> {
         }
     }
 }
+
+/// A task of [`Mlp::for_each_chunk`]: `(member, rows, buffers, gemm)`.
+pub(crate) type ChunkTask<'a, T> =
+    dyn Fn(usize, std::ops::Range<usize>, &mut PingPong<T>, &dyn Gemm<T>) + Sync + 'a;
 
 /// Most layers whose buffers the member-parallel training passes address (on the stack).
 const MAX_PARALLEL_LAYERS: usize = 16;

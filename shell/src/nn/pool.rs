@@ -122,7 +122,7 @@ fn worker(s: &Shared, index: usize) {
                 return;
             }
             spins = spins.wrapping_add(1);
-            if spins % 64 == 0 && started.elapsed() > SPIN {
+            if spins.is_multiple_of(64) && started.elapsed() > SPIN {
                 thread::park_timeout(Duration::from_millis(50));
             } else {
                 std::hint::spin_loop();
