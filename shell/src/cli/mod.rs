@@ -36,6 +36,18 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Copy a run's networks out: core weight format (.dcw) and safetensors.
     Export(eval::ExportArgs),
+    /// Inspect configurations.
+    Config {
+        #[command(subcommand)]
+        command: ConfigCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ConfigCommand {
+    /// Print the configuration `dembpo train` would run with these arguments (as TOML; feed it
+    /// back with --config).
+    Show(train::TrainArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -46,6 +58,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Experiment(args) => experiment::run(args),
         Command::Eval(args) => eval::eval(args),
         Command::Export(args) => eval::export(args),
+        Command::Config {
+            command: ConfigCommand::Show(args),
+        } => {
+            let mut config = train::resolve_config(&args)?;
+            let env = dembpo::rl::train::make_config_env(&config)?;
+            config.resolve_for_env(env.spec().act_dim);
+            print!("{}", toml::to_string(&config)?);
+            Ok(())
+        }
     }
 }
 

@@ -56,7 +56,9 @@ fn config_error(e: ConfigError) -> anyhow::Error {
     bad_input(e.to_string())
 }
 
-pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+/// The configuration `args` resolve to: defaults, the model-based preset of the environment,
+/// `--config`, the flags, then each `--set`.
+pub fn resolve_config(args: &TrainArgs) -> anyhow::Result<config::TrainConfig> {
     if args.steps == Some(0) {
         return Err(bad_input("--steps must be at least 1"));
     }
@@ -95,7 +97,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         None => config::resolve(None, &sets),
     }
     .map_err(config_error)?;
+    Ok(config)
+}
 
+pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    let mut config = resolve_config(&args)?;
     let mut env = dembpo::rl::train::make_config_env(&config)?;
     let spec = env.spec().clone();
     config.resolve_for_env(spec.act_dim);

@@ -150,8 +150,8 @@ pub struct ModelBasedConfig {
     pub bias: BiasEstimate,
     /// Adaptive-error ε = `epsilon_multiplier` × the `epsilon_quantile` of the one-step
     /// disagreement on real holdout data (our choice; no published value exists).
-    pub epsilon_quantile: f32,
-    pub epsilon_multiplier: f32,
+    pub epsilon_quantile: f64,
+    pub epsilon_multiplier: f64,
     /// BMPO's value weighting of backward start states: `β_eff = min(beta, 10/(max V − min V))`.
     pub beta: f64,
     /// Dynamics ensembles: members, elites, hidden widths (Humanoid 4 × 400).
@@ -775,8 +775,8 @@ impl ModelBasedLearner {
         }
         calibrate_epsilon(
             &mut samples,
-            self.cfg.epsilon_quantile,
-            self.cfg.epsilon_multiplier,
+            self.cfg.epsilon_quantile as f32,
+            self.cfg.epsilon_multiplier as f32,
         )
         .map_err(|e| TrainError::Config(ConfigError::Invalid(format!("ε calibration: {e}"))))
     }
