@@ -16,7 +16,7 @@
 
 use super::error::NnError;
 use super::params::Params;
-use super::scalar::Scalar;
+use super::scalar::{Scalar, sum_squares};
 
 /// Adam's hyperparameters (defaults: PyTorch's `torch.optim.Adam`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -128,11 +128,7 @@ impl<T: Scalar> Adam<T> {
             ));
         }
         let (values, grads) = params.values_and_grads_mut();
-        let norm = grads
-            .iter()
-            .map(|g| g.to_f64() * g.to_f64())
-            .sum::<f64>()
-            .sqrt();
+        let norm = sum_squares(grads).sqrt();
         if let Some(max_norm) = self.config.max_grad_norm {
             let coef = max_norm / (norm + 1e-6);
             if coef < 1.0 {

@@ -99,16 +99,28 @@ impl Problem {
         let j0 = p * NR;
         let cols = NR.min(self.n - j0);
         let dst = unsafe { self.packed.add(p * self.k * NR) };
-        for kk in 0..self.k {
-            let row = unsafe { dst.add(kk * NR) };
-            let src = unsafe { self.b.add(kk * self.rsb + j0 * self.csb) };
+        if self.csb == 1 {
+            // rows of the panel are contiguous in B (dY·W, dYᵀ·X): copy them
+            for kk in 0..self.k {
+                let row = unsafe { std::slice::from_raw_parts_mut(dst.add(kk * NR), NR) };
+                let src =
+                    unsafe { std::slice::from_raw_parts(self.b.add(kk * self.rsb + j0), cols) };
+                row[..cols].copy_from_slice(src);
+                row[cols..].fill(0.0);
+            }
+        } else {
+            // columns are contiguous (X·Wᵀ): walk each along k, writing with stride NR
             for j in 0..NR {
-                let v = if j < cols {
-                    unsafe { *src.add(j * self.csb) }
+                if j < cols {
+                    let src = unsafe { self.b.add((j0 + j) * self.csb) };
+                    for kk in 0..self.k {
+                        unsafe { *dst.add(kk * NR + j) = *src.add(kk * self.rsb) };
+                    }
                 } else {
-                    0.0
-                };
-                unsafe { *row.add(j) = v };
+                    for kk in 0..self.k {
+                        unsafe { *dst.add(kk * NR + j) = 0.0 };
+                    }
+                }
             }
         }
     }

@@ -3,7 +3,7 @@
 //! then single passes over a slice, and a member of an ensemble is a fixed stripe of every tensor.
 
 use super::error::NnError;
-use super::scalar::Scalar;
+use super::scalar::{Scalar, sum_squares};
 
 /// Where one tensor lives in a [`Params`] store.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -140,13 +140,7 @@ impl<T: Scalar> Params<T> {
         self.tensors
             .iter()
             .filter(|t| t.weight_decay != 0.0)
-            .map(|t| {
-                let sq: f64 = self.values[t.id.range()]
-                    .iter()
-                    .map(|w| w.to_f64().powi(2))
-                    .sum();
-                0.5 * t.weight_decay * sq
-            })
+            .map(|t| 0.5 * t.weight_decay * sum_squares(&self.values[t.id.range()]))
             .sum()
     }
 

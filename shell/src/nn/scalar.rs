@@ -11,6 +11,21 @@ use core::fmt::Debug;
 use core::iter::Sum;
 use core::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
+/// `Σ x²` accumulated in 16 independent lanes of `T` (so that it vectorises), each lane
+/// folded into f64 at the end: the squared norm for gradient clipping and the weight-decay term.
+pub fn sum_squares<T: Scalar>(xs: &[T]) -> f64 {
+    let mut lanes = [T::ZERO; 16];
+    let chunks = xs.chunks_exact(16);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for (l, x) in lanes.iter_mut().zip(c) {
+            *l += *x * *x;
+        }
+    }
+    lanes.iter().map(|l| l.to_f64()).sum::<f64>()
+        + tail.iter().map(|x| x.to_f64().powi(2)).sum::<f64>()
+}
+
 /// An IEEE float the engine computes in.
 pub trait Scalar:
     Copy
