@@ -20,8 +20,7 @@ fn tmp(name: &str) -> PathBuf {
 fn error_line(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr)
         .lines()
-        .filter(|l| !l.trim().is_empty())
-        .last()
+        .rfind(|l| !l.trim().is_empty())
         .unwrap_or("")
         .to_string()
 }

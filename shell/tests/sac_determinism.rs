@@ -57,7 +57,7 @@ fn same_seed_same_bytes() {
     }
     let progress = std::fs::read_to_string(a.join("progress.csv")).unwrap();
     // the run did update: the last episodes carry SAC's losses
-    let last = progress.lines().last().unwrap();
+    let last = progress.lines().next_back().unwrap();
     assert!(
         last.split(',').nth(5).is_some_and(|c| !c.is_empty()),
         "{last}"

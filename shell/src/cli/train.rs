@@ -92,7 +92,7 @@ pub fn resolve_config(args: &TrainArgs) -> anyhow::Result<config::TrainConfig> {
         ));
     }
     sets.extend(args.sets.iter().cloned());
-    let mut config = match &args.config {
+    let config = match &args.config {
         Some(path) => config::resolve_file(path, &sets),
         None => config::resolve(None, &sets),
     }

@@ -332,7 +332,7 @@ impl Sac {
         action: &mut [f32],
     ) -> Result<(), NnError> {
         let (o, a) = (self.obs_dim, self.act_dim);
-        if obs.len() % o.max(1) != 0 || obs.len() / o.max(1) * a != action.len() {
+        if !obs.len().is_multiple_of(o.max(1)) || obs.len() / o.max(1) * a != action.len() {
             return Err(NnError::Shape {
                 what: "policy observations/actions",
                 expected: action.len() / a.max(1) * o,
@@ -507,7 +507,10 @@ impl Sac {
 
         // 6. Polyak-average the targets towards the critics.
         self.updates += 1;
-        if self.updates % self.config.target_update_interval as u64 == 0 {
+        if self
+            .updates
+            .is_multiple_of(self.config.target_update_interval as u64)
+        {
             self.critic_target
                 .params_mut()
                 .polyak_update_from(self.critic.params(), self.config.tau as f32)?;

@@ -537,7 +537,7 @@ pub fn train_with_learner(
         }
         // 5. the learner's updates, then evaluation
         learner.after_step(step, &mut replay, &mut metrics)?;
-        if step % config.train.eval_interval == 0 || step == config.steps {
+        if step.is_multiple_of(config.train.eval_interval) || step == config.steps {
             let e = evaluate(
                 eval_env.as_mut(),
                 learner,
@@ -563,7 +563,7 @@ pub fn train_with_learner(
                 break;
             }
         }
-        if step % 64 == 0 || step == config.steps {
+        if step.is_multiple_of(64) || step == config.steps {
             bar.set_position(step);
         }
     }
