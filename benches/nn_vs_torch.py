@@ -3,9 +3,10 @@ in PyTorch, in one invocation, with ratios (DESIGN §3; issue 4).
 
     .venv-torch/bin/python benches/nn_vs_torch.py [--skip-cargo] [--markdown]
 
-Both sides use 2 threads. PyTorch figures are medians of 15 samples (each the mean of enough
-iterations to last ≥ 0.2 s, after warm-up); ours are criterion's medians, read from
-$CARGO_TARGET_DIR/criterion (default target/). FLOP counts are the GEMMs' (2 per multiply-add):
+Both sides use 2 threads, timed on the wall clock; then both again on 1 thread, timed in thread
+CPU time (rows `*_1t`), which other jobs on a shared machine do not distort. PyTorch figures are
+medians of 15 samples (each the mean of enough iterations to last ≥ 0.2 s, after warm-up); ours
+are criterion's medians, read from $CARGO_TARGET_DIR/criterion (default target/). FLOP counts are the GEMMs' (2 per multiply-add):
 a training step is forward + parameter gradients + input gradients of all layers but the first.
 The load average before and after is printed, since the machine is shared.
 """
@@ -27,19 +28,23 @@ SA, TARGETS, BATCH, MEMBERS, ROLLOUT = 14, 12, 256, 7, 100_000
 MBPO_DECAY = [2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4]
 
 
+CLOCK = time.perf_counter
+
+
 def median_seconds(fn, samples=15, min_sample=0.2, warmup=5):
+    """Median over `samples` of the mean time per call, on CLOCK (wall, or thread CPU time)."""
     for _ in range(warmup):
         fn()
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     fn()
-    once = max(time.perf_counter() - t0, 1e-7)
+    once = max(CLOCK() - t0, 1e-7)
     iters = max(1, int(min_sample / once))
     out = []
     for _ in range(samples):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         for _ in range(iters):
             fn()
-        out.append((time.perf_counter() - t0) / iters)
+        out.append((CLOCK() - t0) / iters)
     return statistics.median(out)
 
 
@@ -143,7 +148,8 @@ def ours(skip_cargo):
             cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
         )
     out = {}
-    for name in ["sgemm_256", "sgemm_256_matrixmultiply", "critic_step", "ensemble_step", "ensemble_forward"]:
+    names = ["sgemm_256", "sgemm_256_matrixmultiply", "critic_step", "ensemble_step", "ensemble_forward"]
+    for name in names + [n + "_1t" for n in names if n != "sgemm_256_matrixmultiply"]:
         est = json.loads((target / "criterion" / "nn" / name / "new" / "estimates.json").read_text())
         out[name] = est["median"]["point_estimate"] * 1e-9
     return out
@@ -162,8 +168,9 @@ def main():
     ap.add_argument("--skip-cargo", action="store_true", help="reuse the last criterion results")
     ap.add_argument("--markdown", action="store_true", help="print a RESULTS.md table")
     args = ap.parse_args()
-    torch.set_num_threads(THREADS)
+    global CLOCK
     load_before = load()
+    torch.set_num_threads(THREADS)
     sgemm = torch_sgemm()
     peer = {
         "sgemm_256": sgemm,
@@ -172,9 +179,18 @@ def main():
         "ensemble_step": torch_ensemble_step(),
         "ensemble_forward": torch_ensemble_forward(),
     }
+    # one thread, in thread CPU time: what a loaded machine does not distort
+    torch.set_num_threads(1)
+    CLOCK = time.thread_time
+    peer["sgemm_256_1t"] = torch_sgemm()
+    peer["critic_step_1t"] = torch_critic_step()
+    peer["ensemble_step_1t"] = torch_ensemble_step()
+    peer["ensemble_forward_1t"] = torch_ensemble_forward()
+    CLOCK = time.perf_counter
     mine = ours(args.skip_cargo)
     load_after = load()
     bars = {"critic_step": 2.0, "ensemble_step": 1.2, "ensemble_forward": 1.5}
+    bars.update({k + "_1t": v for k, v in bars.items()})
     rows = []
     for name, (t_peer, flops) in peer.items():
         t_ours = mine[name]
