@@ -9,9 +9,9 @@
 //! `ant.xml` (timestep 0.01 → dt 0.05). `cfrc_ext` is fresh because every step ends with
 //! `mj_rnePostConstraint`.
 
-use super::mujoco_env::{Noise, Outcome, Task};
+use super::Termination;
+use super::mujoco_env::{Noise, Outcome, Task, ctrl_cost, locomotion_outcome, observe_qpos_qvel};
 use super::sim::Sim;
-use super::{RewardComponents, Termination};
 
 const FORWARD_REWARD_WEIGHT: f64 = 1.0;
 const CTRL_COST_WEIGHT: f64 = 0.5;
@@ -57,14 +57,10 @@ impl Task for Ant {
     }
 
     fn observe(&self, sim: &Sim, obs: &mut [f64]) {
-        let (qpos, qvel) = (sim.data.qpos(), sim.data.qvel());
-        let (pos, rest) = obs.split_at_mut(qpos.len() - 2);
-        pos.copy_from_slice(&qpos[2..]);
-        let (vel, forces) = rest.split_at_mut(qvel.len());
-        vel.copy_from_slice(qvel);
+        let n = observe_qpos_qvel(sim, obs, 2, None);
         if self.include_cfrc_ext {
             let body_forces = sim.data.cfrc_ext()[1..].iter().flatten();
-            for (o, f) in forces.iter_mut().zip(body_forces) {
+            for (o, f) in obs[n..].iter_mut().zip(body_forces) {
                 *o = clip_force(*f);
             }
         }
@@ -85,8 +81,6 @@ impl Task for Ant {
         let healthy =
             qpos.iter().chain(qvel).all(|v| v.is_finite()) && HEALTHY_Z.0 <= z && z <= HEALTHY_Z.1;
         let forward = FORWARD_REWARD_WEIGHT * x_velocity;
-        let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
-        let ctrl_cost = CTRL_COST_WEIGHT * action.iter().map(|a| a * a).sum::<f64>();
         let contact_cost = CONTACT_COST_WEIGHT
             * sim
                 .data
@@ -95,18 +89,13 @@ impl Task for Ant {
                 .flatten()
                 .map(|&f| clip_force(f).powi(2))
                 .sum::<f64>();
-        Outcome {
-            reward: forward + healthy_reward - ctrl_cost - contact_cost,
-            terminated: !healthy,
-            components: RewardComponents {
-                forward,
-                ctrl: -ctrl_cost,
-                contact: -contact_cost,
-                healthy: healthy_reward,
-                x_velocity,
-                other: 0.0,
-            },
-        }
+        locomotion_outcome(
+            forward,
+            x_velocity,
+            Some((healthy, HEALTHY_REWARD)),
+            ctrl_cost(CTRL_COST_WEIGHT, action),
+            contact_cost,
+        )
     }
 
     fn termination(&self) -> Termination {

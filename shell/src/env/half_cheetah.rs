@@ -4,9 +4,9 @@
 //! Never terminates. Reset noise: U(−0.1, 0.1) on qpos, 0.1 · N(0, 1) on qvel. Frame skip 5 on
 //! `half_cheetah.xml` (timestep 0.01 → dt 0.05).
 
-use super::mujoco_env::{Noise, Outcome, Task};
+use super::Termination;
+use super::mujoco_env::{Noise, Outcome, Task, ctrl_cost, locomotion_outcome, observe_qpos_qvel};
 use super::sim::Sim;
-use super::{RewardComponents, Termination};
 
 const FORWARD_REWARD_WEIGHT: f64 = 1.0;
 const CTRL_COST_WEIGHT: f64 = 0.1;
@@ -24,10 +24,7 @@ impl Task for HalfCheetah {
     }
 
     fn observe(&self, sim: &Sim, obs: &mut [f64]) {
-        let (qpos, qvel) = (sim.data.qpos(), sim.data.qvel());
-        let (pos, vel) = obs.split_at_mut(qpos.len() - 1);
-        pos.copy_from_slice(&qpos[1..]);
-        vel.copy_from_slice(qvel);
+        observe_qpos_qvel(sim, obs, 1, None);
     }
 
     fn reset_state(&self, sim: &Sim, noise: &mut Noise, qpos: &mut [f64], qvel: &mut [f64]) {
@@ -40,17 +37,13 @@ impl Task for HalfCheetah {
         sim.do_simulation(action);
         let x_velocity = (sim.data.qpos()[0] - x_before) / sim.dt();
         let forward = FORWARD_REWARD_WEIGHT * x_velocity;
-        let ctrl_cost = CTRL_COST_WEIGHT * action.iter().map(|a| a * a).sum::<f64>();
-        Outcome {
-            reward: forward - ctrl_cost,
-            terminated: false,
-            components: RewardComponents {
-                forward,
-                ctrl: -ctrl_cost,
-                x_velocity,
-                ..Default::default()
-            },
-        }
+        locomotion_outcome(
+            forward,
+            x_velocity,
+            None,
+            ctrl_cost(CTRL_COST_WEIGHT, action),
+            0.0,
+        )
     }
 
     fn termination(&self) -> Termination {

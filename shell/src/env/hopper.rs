@@ -6,9 +6,9 @@
 //! any of qpos[2..], qvel outside (−100, 100). Reset noise: U(−0.005, 0.005) on qpos and qvel.
 //! Frame skip 4 on `hopper.xml` (timestep 0.002 → dt 0.008).
 
-use super::mujoco_env::{Noise, Outcome, Task};
+use super::Termination;
+use super::mujoco_env::{Noise, Outcome, Task, ctrl_cost, locomotion_outcome, observe_qpos_qvel};
 use super::sim::Sim;
-use super::{RewardComponents, Termination};
 
 const FORWARD_REWARD_WEIGHT: f64 = 1.0;
 const CTRL_COST_WEIGHT: f64 = 1e-3;
@@ -58,12 +58,7 @@ impl Task for Hopper {
     }
 
     fn observe(&self, sim: &Sim, obs: &mut [f64]) {
-        let (qpos, qvel) = (sim.data.qpos(), sim.data.qvel());
-        let (pos, vel) = obs.split_at_mut(qpos.len() - 1);
-        pos.copy_from_slice(&qpos[1..]);
-        for (o, v) in vel.iter_mut().zip(qvel) {
-            *o = v.clamp(-VEL_CLIP, VEL_CLIP);
-        }
+        observe_qpos_qvel(sim, obs, 1, Some(VEL_CLIP));
     }
 
     fn reset_state(&self, sim: &Sim, noise: &mut Noise, qpos: &mut [f64], qvel: &mut [f64]) {
@@ -77,19 +72,13 @@ impl Task for Hopper {
         let x_velocity = (sim.data.qpos()[0] - x_before) / sim.dt();
         let healthy = healthy_state(sim.data.qpos(), sim.data.qvel());
         let forward = FORWARD_REWARD_WEIGHT * x_velocity;
-        let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
-        let ctrl_cost = CTRL_COST_WEIGHT * action.iter().map(|a| a * a).sum::<f64>();
-        Outcome {
-            reward: forward + healthy_reward - ctrl_cost,
-            terminated: !healthy,
-            components: RewardComponents {
-                forward,
-                ctrl: -ctrl_cost,
-                healthy: healthy_reward,
-                x_velocity,
-                ..Default::default()
-            },
-        }
+        locomotion_outcome(
+            forward,
+            x_velocity,
+            Some((healthy, HEALTHY_REWARD)),
+            ctrl_cost(CTRL_COST_WEIGHT, action),
+            0.0,
+        )
     }
 
     fn termination(&self) -> Termination {

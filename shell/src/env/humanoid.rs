@@ -8,9 +8,9 @@
 //! Terminated when z = qpos[2] leaves the open interval (1, 2). Reset noise: U(−0.01, 0.01) on
 //! qpos and qvel. Frame skip 5 on `humanoid.xml` (timestep 0.003 → dt 0.015).
 
-use super::mujoco_env::{Noise, Outcome, Task};
+use super::Termination;
+use super::mujoco_env::{Noise, Outcome, Task, ctrl_cost, locomotion_outcome};
 use super::sim::Sim;
-use super::{RewardComponents, Termination};
 
 const FORWARD_REWARD_WEIGHT: f64 = 1.25;
 const CTRL_COST_WEIGHT: f64 = 0.1;
@@ -117,9 +117,6 @@ impl Task for Humanoid {
         let z = sim.data.qpos()[2];
         let healthy = HEALTHY_Z.0 < z && z < HEALTHY_Z.1;
         let forward = FORWARD_REWARD_WEIGHT * x_velocity;
-        let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
-        // Gymnasium charges the control cost on data.ctrl, which holds the action as given.
-        let ctrl_cost = CTRL_COST_WEIGHT * sim.data.ctrl().iter().map(|a| a * a).sum::<f64>();
         let contact_cost = (CONTACT_COST_WEIGHT
             * sim
                 .data
@@ -129,18 +126,14 @@ impl Task for Humanoid {
                 .map(|f| f * f)
                 .sum::<f64>())
         .min(CONTACT_COST_MAX);
-        Outcome {
-            reward: forward + healthy_reward - ctrl_cost - contact_cost,
-            terminated: !healthy,
-            components: RewardComponents {
-                forward,
-                ctrl: -ctrl_cost,
-                contact: -contact_cost,
-                healthy: healthy_reward,
-                x_velocity,
-                other: 0.0,
-            },
-        }
+        // Gymnasium charges the control cost on data.ctrl, which holds the action as given.
+        locomotion_outcome(
+            forward,
+            x_velocity,
+            Some((healthy, HEALTHY_REWARD)),
+            ctrl_cost(CTRL_COST_WEIGHT, sim.data.ctrl()),
+            contact_cost,
+        )
     }
 
     fn termination(&self) -> Termination {

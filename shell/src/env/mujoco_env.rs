@@ -20,6 +20,54 @@ pub struct Outcome {
     pub components: RewardComponents,
 }
 
+/// `weight · ‖action‖²`, Gymnasium's `control_cost`.
+pub fn ctrl_cost(weight: f64, action: &[f64]) -> f64 {
+    weight * action.iter().map(|a| a * a).sum::<f64>()
+}
+
+/// Gymnasium's locomotion reward, in its order of operations: `rewards = forward + healthy`,
+/// `costs = ctrl + contact`, `reward = rewards − costs`. `healthy` is `None` for an environment
+/// that never terminates (HalfCheetah), else whether the state is healthy and the healthy reward.
+pub fn locomotion_outcome(
+    forward: f64,
+    x_velocity: f64,
+    healthy: Option<(bool, f64)>,
+    ctrl: f64,
+    contact: f64,
+) -> Outcome {
+    let (is_healthy, healthy_reward) = match healthy {
+        Some((ok, reward)) => (ok, if ok { reward } else { 0.0 }),
+        None => (true, 0.0),
+    };
+    Outcome {
+        reward: (forward + healthy_reward) - (ctrl + contact),
+        terminated: !is_healthy,
+        components: RewardComponents {
+            forward,
+            ctrl: -ctrl,
+            contact: -contact,
+            healthy: healthy_reward,
+            x_velocity,
+            other: 0.0,
+        },
+    }
+}
+
+/// The observation of the locomotion tasks: `qpos[skip..]`, then `qvel` (clipped to ±`clip` when
+/// given), written into the front of `obs`; returns the number of values written.
+pub fn observe_qpos_qvel(sim: &Sim, obs: &mut [f64], skip: usize, clip: Option<f64>) -> usize {
+    let (qpos, qvel) = (sim.data.qpos(), sim.data.qvel());
+    let n = qpos.len() - skip;
+    obs[..n].copy_from_slice(&qpos[skip..]);
+    for (o, v) in obs[n..n + qvel.len()].iter_mut().zip(qvel) {
+        *o = match clip {
+            Some(c) => v.clamp(-c, c),
+            None => *v,
+        };
+    }
+    n + qvel.len()
+}
+
 /// The environment-specific part of a Gymnasium v5 MuJoCo environment.
 pub trait Task: Send + 'static {
     const ID: &'static str;

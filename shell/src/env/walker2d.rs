@@ -5,9 +5,9 @@
 //! z outside (0.8, 2.0) or angle outside (−1, 1). Reset noise U(−0.005, 0.005) on qpos and qvel.
 //! Frame skip 4 on `walker2d_v5.xml` (v5 uses its own model file, with both feet's friction 0.9).
 
-use super::mujoco_env::{Noise, Outcome, Task};
+use super::Termination;
+use super::mujoco_env::{Noise, Outcome, Task, ctrl_cost, locomotion_outcome, observe_qpos_qvel};
 use super::sim::Sim;
-use super::{RewardComponents, Termination};
 
 const FORWARD_REWARD_WEIGHT: f64 = 1.0;
 const CTRL_COST_WEIGHT: f64 = 1e-3;
@@ -38,12 +38,7 @@ impl Task for Walker2d {
     }
 
     fn observe(&self, sim: &Sim, obs: &mut [f64]) {
-        let (qpos, qvel) = (sim.data.qpos(), sim.data.qvel());
-        let (pos, vel) = obs.split_at_mut(qpos.len() - 1);
-        pos.copy_from_slice(&qpos[1..]);
-        for (o, v) in vel.iter_mut().zip(qvel) {
-            *o = v.clamp(-VEL_CLIP, VEL_CLIP);
-        }
+        observe_qpos_qvel(sim, obs, 1, Some(VEL_CLIP));
     }
 
     fn reset_state(&self, sim: &Sim, noise: &mut Noise, qpos: &mut [f64], qvel: &mut [f64]) {
@@ -58,19 +53,13 @@ impl Task for Walker2d {
         let x_velocity = (qpos[0] - x_before) / sim.dt();
         let healthy = inside(qpos[1], HEALTHY_Z) && inside(qpos[2], HEALTHY_ANGLE);
         let forward = FORWARD_REWARD_WEIGHT * x_velocity;
-        let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
-        let ctrl_cost = CTRL_COST_WEIGHT * action.iter().map(|a| a * a).sum::<f64>();
-        Outcome {
-            reward: forward + healthy_reward - ctrl_cost,
-            terminated: !healthy,
-            components: RewardComponents {
-                forward,
-                ctrl: -ctrl_cost,
-                healthy: healthy_reward,
-                x_velocity,
-                ..Default::default()
-            },
-        }
+        locomotion_outcome(
+            forward,
+            x_velocity,
+            Some((healthy, HEALTHY_REWARD)),
+            ctrl_cost(CTRL_COST_WEIGHT, action),
+            0.0,
+        )
     }
 
     fn termination(&self) -> Termination {
