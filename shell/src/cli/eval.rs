@@ -142,10 +142,10 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         ),
         (None, None) => unreachable!("clap requires --run or --policy"),
     };
-    if args.run.is_some() && !blob_path.is_file() {
+    if let Some(run) = args.run.as_ref().filter(|_| !blob_path.is_file()) {
         return Err(bad_input(format!(
             "{} has no exported policy ({} is missing; runs write it when training ends)",
-            args.run.as_ref().unwrap().display(),
+            run.display(),
             blob_path.display()
         )));
     }
