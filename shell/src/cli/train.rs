@@ -123,7 +123,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         ProgressBar::hidden()
     } else {
         println!(
-            "{} on {}: {} steps, seed {}, {} GEMM threads; run folder {}",
+            "{} on {}: {} steps, seed {}, GEMM threads {}; run folder {}",
             config.algo.name(),
             spec.id,
             config.steps,
@@ -134,8 +134,14 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         ProgressBar::new(config.steps)
     };
     bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {per_sec}  eta {eta}  {msg}")
-            .expect("static template"),
+        ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {rate}  eta {eta}  {msg}")
+            .expect("static template")
+            .with_key(
+                "rate",
+                |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                    let _ = write!(w, "{:.0} steps/s", state.per_sec());
+                },
+            ),
     );
     let summary = train::train(&config, &run, &bar, env.as_mut())
         .with_context(|| format!("training {} on {}", config.algo.name(), spec.id))?;
