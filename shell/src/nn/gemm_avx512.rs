@@ -237,6 +237,29 @@ impl Gemm<f32> for Share<'_> {
     }
 }
 
+/// `Σ x·y` in 16 lanes (so that it vectorises), compiled for AVX-512.
+///
+/// # Safety
+/// The CPU supports AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn dot_avx512(x: &[f32], y: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 16];
+    let (xc, yc) = (x.chunks_exact(16), y.chunks_exact(16));
+    let tail: f32 = xc
+        .remainder()
+        .iter()
+        .zip(yc.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (a, b) in xc.zip(yc) {
+        for ((l, a), b) in lanes.iter_mut().zip(a).zip(b) {
+            *l += a * b;
+        }
+    }
+    lanes.iter().sum::<f32>() + tail
+}
+
 impl Gemm<f32> for Avx512Gemm {
     fn gemm(
         &self,
@@ -291,6 +314,25 @@ impl Avx512Gemm {
             return self.fallback.gemm(alpha, a, b, beta, c);
         }
         if m == 0 || n == 0 {
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if n == 1 && a.col_stride() == 1 && b.row_stride() == 1 {
+            // one output column (the critic's 256 → 1 head): dot products, since a 32-column
+            // tile would spend 31 of its 32 lanes on padding
+            let (av, bv) = (a.as_slice(), &b.as_slice()[..k]);
+            let (rsa, rsc) = (a.row_stride(), c.row_stride());
+            let cv = c.as_mut_slice();
+            for i in 0..m {
+                // SAFETY: AVX-512F was detected in `new` (`self.avx512`).
+                let dot = unsafe { dot_avx512(&av[i * rsa..i * rsa + k], bv) };
+                let slot = &mut cv[i * rsc];
+                *slot = if beta == 0.0 {
+                    alpha * dot
+                } else {
+                    alpha * dot + beta * *slot
+                };
+            }
             return;
         }
         let panels = n.div_ceil(NR);
