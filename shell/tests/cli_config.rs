@@ -80,3 +80,32 @@ fn show_reports_bad_keys_and_values() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("(did you mean 'mbpo'?)"));
 }
+
+#[test]
+fn a_model_pool_that_would_not_fit_is_refused() {
+    let out = std::env::temp_dir().join(format!("dembpo-pool-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let o = dembpo(&[
+        "train",
+        "--algo",
+        "mbpo",
+        "--env",
+        "Humanoid-v5",
+        "--steps",
+        "10",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "observation=\"full\"",
+        "--set",
+        "model_based.rollout_batch=1000000",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("the model pool would need 53.3 GiB (20000000 transitions of 715 floats), more than model_based.max_pool_bytes = 16.0 GiB"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -106,6 +106,10 @@ fn is_bad_input(err: &anyhow::Error) -> bool {
                 )
             )
             || e.downcast_ref().is_some_and(env_input_error)
+            || matches!(
+                e.downcast_ref::<dembpo::rl::TrainError>(),
+                Some(dembpo::rl::TrainError::Config(_))
+            )
             || match e.downcast_ref::<ReplayError>() {
                 Some(ReplayError::Env(inner)) => env_input_error(inner),
                 Some(_) => true, // unreadable, unparsable or misshapen CSV

@@ -22,7 +22,7 @@ use std::time::Instant;
 use dembpo_core::rollout::{RolloutMode, Transition as ModelTransition, calibrate_epsilon};
 use dembpo_core::schedule::{HorizonSchedule, LambdaSchedule};
 use dembpo_core::w2::mean_pairwise_w2_diag;
-use rand::RngCore;
+use rand::{RngCore, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
@@ -38,7 +38,7 @@ use crate::model::rollout::{
 };
 use crate::model::stage2::{BiasEstimate, Stage2Config, Stage2Report, stage2_update};
 use crate::model::{Direction, DynamicsConfig, DynamicsModel, TrainReport, Transitions};
-use crate::nn::{Gemm, NnError};
+use crate::nn::Gemm;
 
 /// Which rollout of DESIGN §1.5.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -614,7 +614,7 @@ impl ModelBasedLearner {
     /// probability ∝ exp(β·V(s)), V the mean of the two critics at the deterministic action π(s),
     /// β capped at 10 / (max V − min V).
     fn value_weighted_starts(&mut self, candidates: &[f32]) -> Result<Vec<f32>, TrainError> {
-        let (o, a) = (self.spec.obs_dim, self.spec.act_dim);
+        let o = self.spec.obs_dim;
         let n = candidates.len() / o;
         let values = self.state_values(candidates)?;
         let (lo, hi) = values
@@ -640,7 +640,6 @@ impl ModelBasedLearner {
             let i = cdf.partition_point(|c| *c < u).min(n - 1);
             out.extend_from_slice(&candidates[i * o..(i + 1) * o]);
         }
-        let _ = a;
         Ok(out)
     }
 
@@ -770,7 +769,7 @@ impl ModelBasedLearner {
             }
             samples.push(
                 mean_pairwise_w2_diag(&em, &es, d)
-                    .map_err(|e| TrainError::Config(ConfigError::Invalid(format!("{e:?}"))))?,
+                    .map_err(|e| TrainError::Model(format!("disagreement: {e}")))?,
             );
         }
         calibrate_epsilon(
@@ -778,7 +777,7 @@ impl ModelBasedLearner {
             self.cfg.epsilon_quantile as f32,
             self.cfg.epsilon_multiplier as f32,
         )
-        .map_err(|e| TrainError::Config(ConfigError::Invalid(format!("ε calibration: {e}"))))
+        .map_err(|e| TrainError::Model(format!("ε calibration: {e}")))
     }
 
     /// One model round at env step `step` (DESIGN §1.1–1.5).
@@ -819,7 +818,8 @@ impl ModelBasedLearner {
         let mut bwd_stage2 = None;
         if let (true, Some(lambda), Some(m1)) = (stage2, lambda, m1_forward.as_ref()) {
             let shift = self.shift_inputs(replay, Direction::Forward, shift_rows)?;
-            let mut rng = Xoshiro256PlusPlus::from_rng_stream(&mut self.model_rng);
+            // A child stream, so stage 2's draws never shift the other phases'.
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(self.model_rng.next_u64());
             fwd_stage2 = Some(
                 stage2_update(
                     &mut self.forward,
@@ -908,7 +908,7 @@ impl ModelBasedLearner {
             &mut self.round_buffers,
             &mut sink,
         )
-        .map_err(|e| TrainError::Config(ConfigError::Invalid(format!("rollout: {e}"))))?;
+        .map_err(|e| TrainError::Model(format!("rollout: {e}")))?;
         if let Some(e) = push_error {
             return Err(e.into());
         }
@@ -1008,33 +1008,15 @@ impl ModelBasedLearner {
 }
 
 fn model_error(e: crate::model::dynamics::DynamicsError) -> TrainError {
-    match e {
-        crate::model::dynamics::DynamicsError::Nn(n) => TrainError::Nn(n),
-        other => TrainError::Config(ConfigError::Invalid(format!("dynamics model: {other}"))),
-    }
+    TrainError::Model(format!("dynamics model: {e}"))
 }
 
 fn stage2_error(e: crate::model::stage2::Stage2Error) -> TrainError {
-    match e {
-        crate::model::stage2::Stage2Error::Nn(n) => TrainError::Nn(n),
-        other => TrainError::Config(ConfigError::Invalid(format!("stage 2: {other}"))),
-    }
+    TrainError::Model(format!("stage 2: {e}"))
 }
 
 fn policy_error(e: String) -> TrainError {
-    TrainError::Nn(NnError::Layout(Box::leak(e.into_boxed_str())))
-}
-
-/// A seeded child stream, so one phase's draws never shift another's.
-trait FromRngStream {
-    fn from_rng_stream(parent: &mut Xoshiro256PlusPlus) -> Self;
-}
-
-impl FromRngStream for Xoshiro256PlusPlus {
-    fn from_rng_stream(parent: &mut Xoshiro256PlusPlus) -> Self {
-        use rand::SeedableRng;
-        Xoshiro256PlusPlus::seed_from_u64(parent.next_u64())
-    }
+    TrainError::Model(format!("rollout policy: {e}"))
 }
 
 impl Learner for ModelBasedLearner {

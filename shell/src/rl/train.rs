@@ -48,6 +48,9 @@ pub enum TrainError {
     RunDir(#[from] RunDirError),
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// A dynamics model, stage 2 or a rollout failed (the message says which and why).
+    #[error("{0}")]
+    Model(String),
 }
 
 /// Episode seeds of evaluation: episode `i` of every evaluation resets the evaluation
