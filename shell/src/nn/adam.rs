@@ -75,6 +75,20 @@ impl<T: Scalar> AdamState<T> {
         self.step = other.step;
         Ok(())
     }
+    /// First and second moments, element-aligned with the parameters (for checkpoints).
+    pub fn moments(&self) -> (&[T], &[T]) {
+        (&self.m, &self.v)
+    }
+    /// Restores moments and step count from a checkpoint (same length).
+    pub fn set_moments(&mut self, m: &[T], v: &[T], step: u64) -> Result<(), NnError> {
+        if m.len() != self.m.len() || v.len() != self.v.len() {
+            return Err(NnError::Layout("checkpointed moments of a different size"));
+        }
+        self.m.copy_from_slice(m);
+        self.v.copy_from_slice(v);
+        self.step = step;
+        Ok(())
+    }
 }
 
 /// An Adam optimizer for one [`Params`] store.
@@ -260,5 +274,39 @@ mod tests {
         assert_eq!(norm, 5.0);
         let g = p.grad(w);
         assert!((g[0] - 0.6).abs() < 1e-6 && (g[1] - 0.8).abs() < 1e-6);
+    }
+
+    /// Snapshot (parameters + optimizer state) and restore resume training exactly.
+    #[test]
+    fn restoring_a_snapshot_resumes_the_same_trajectory() {
+        let mut p = Params::<f64>::new(1);
+        let w = p.add_tensor("w", 4, 0.1);
+        p.value_mut(w).copy_from_slice(&[0.5, -1.0, 2.0, 0.25]);
+        let mut adam = Adam::new(AdamConfig::with_lr(0.05).with_max_grad_norm(1.0), &p);
+        // gradient of Σ (w − 1)³/3 + w: depends on w, so trajectories diverge if state is lost
+        let mut step = |p: &mut Params<f64>, adam: &mut Adam<f64>| {
+            let g: Vec<f64> = p.value(w).iter().map(|x| (x - 1.0).powi(2) + 1.0).collect();
+            p.grad_mut(w).copy_from_slice(&g);
+            adam.step(p).unwrap();
+        };
+        for _ in 0..3 {
+            step(&mut p, &mut adam);
+        }
+        let (snap_p, snap_a) = (p.clone(), adam.state().clone());
+        for _ in 0..4 {
+            step(&mut p, &mut adam);
+        }
+        let want = p.values().to_vec();
+        p.copy_values_from(&snap_p).unwrap();
+        adam.state_mut().copy_from(&snap_a).unwrap();
+        for _ in 0..4 {
+            step(&mut p, &mut adam);
+        }
+        assert_eq!(p.values(), &want[..]);
+        // and through the checkpoint accessors
+        let (m, v) = snap_a.moments();
+        let mut fresh = Adam::new(AdamConfig::with_lr(0.05).with_max_grad_norm(1.0), &p);
+        fresh.state_mut().set_moments(m, v, snap_a.step()).unwrap();
+        assert_eq!(fresh.state(), &snap_a);
     }
 }
