@@ -284,7 +284,7 @@ mod tests {
         p.value_mut(w).copy_from_slice(&[0.5, -1.0, 2.0, 0.25]);
         let mut adam = Adam::new(AdamConfig::with_lr(0.05).with_max_grad_norm(1.0), &p);
         // gradient of Σ (w − 1)³/3 + w: depends on w, so trajectories diverge if state is lost
-        let mut step = |p: &mut Params<f64>, adam: &mut Adam<f64>| {
+        let step = |p: &mut Params<f64>, adam: &mut Adam<f64>| {
             let g: Vec<f64> = p.value(w).iter().map(|x| (x - 1.0).powi(2) + 1.0).collect();
             p.grad_mut(w).copy_from_slice(&g);
             adam.step(p).unwrap();
