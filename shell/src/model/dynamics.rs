@@ -482,7 +482,6 @@ fn replicate(x: &[f32], members: usize) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::MatrixMultiply;
     use rand_distr::{Distribution, Normal};
 
     /// s' = A s + B a + N(0, σ²) with A, B fixed, reward = s·c.
@@ -528,7 +527,8 @@ mod tests {
             obs_dim: 3,
             act_dim: 2,
         };
-        let gemm: Arc<dyn Gemm<f32>> = Arc::new(MatrixMultiply::new(1).unwrap());
+        let gemm: Arc<dyn Gemm<f32>> =
+            crate::nn::gemm::default_f32(crate::nn::gemm::DEFAULT_THREADS).unwrap();
         let mut model = DynamicsModel::new(small(Direction::Forward), 3, 2, gemm, 7).unwrap();
         let report = model.train(&data).unwrap();
         assert_eq!(report.holdout_rows, 600);
@@ -595,7 +595,8 @@ mod tests {
             obs_dim: 3,
             act_dim: 2,
         };
-        let gemm: Arc<dyn Gemm<f32>> = Arc::new(MatrixMultiply::new(1).unwrap());
+        let gemm: Arc<dyn Gemm<f32>> =
+            crate::nn::gemm::default_f32(crate::nn::gemm::DEFAULT_THREADS).unwrap();
         let cfg = DynamicsConfig {
             max_epochs: Some(500),
             ..small(Direction::Backward)
@@ -618,7 +619,8 @@ mod tests {
 
     #[test]
     fn too_little_data_is_an_error() {
-        let gemm: Arc<dyn Gemm<f32>> = Arc::new(MatrixMultiply::new(1).unwrap());
+        let gemm: Arc<dyn Gemm<f32>> =
+            crate::nn::gemm::default_f32(crate::nn::gemm::DEFAULT_THREADS).unwrap();
         let mut model = DynamicsModel::new(small(Direction::Forward), 1, 1, gemm, 1).unwrap();
         let data = Transitions {
             obs: &[0.0; 3],

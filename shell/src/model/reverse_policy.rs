@@ -196,7 +196,6 @@ impl BatchPolicy for ReversePolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::MatrixMultiply;
     use rand::SeedableRng;
     use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -216,7 +215,8 @@ mod tests {
             act[i] = truth(&next[i * s..i * s + 2])
                 + 0.1 * dembpo_core::random::standard_normal(&mut rng);
         }
-        let gemm: Arc<dyn Gemm<f32>> = Arc::new(MatrixMultiply::new(1).unwrap());
+        let gemm: Arc<dyn Gemm<f32>> =
+            crate::nn::gemm::default_f32(crate::nn::gemm::DEFAULT_THREADS).unwrap();
         let cfg = ReversePolicyConfig {
             hidden: vec![64, 64],
             lr: 1e-3,

@@ -323,7 +323,7 @@ pub fn rollout_round(
 mod tests {
     use super::*;
     use crate::model::{DynamicsConfig, Transitions};
-    use crate::nn::{Gemm, MatrixMultiply};
+    use crate::nn::Gemm;
     use rand::{Rng, SeedableRng};
     use rand_xoshiro::Xoshiro256PlusPlus;
     use std::sync::Arc;
@@ -346,7 +346,7 @@ mod tests {
     }
 
     fn gemm() -> Arc<dyn Gemm<f32>> {
-        Arc::new(MatrixMultiply::new(1).unwrap())
+        crate::nn::gemm::default_f32(crate::nn::gemm::DEFAULT_THREADS).unwrap()
     }
 
     fn small(dir: Direction) -> DynamicsConfig {

@@ -526,7 +526,7 @@ fn split<R: Rng>(n: usize, cfg: &Stage2Config, rng: &mut R) -> (Vec<usize>, Vec<
 mod tests {
     use super::*;
     use crate::model::{Direction, DynamicsConfig};
-    use crate::nn::{Gemm, MatrixMultiply};
+    use crate::nn::Gemm;
     use dembpo_core::schedule::LambdaSchedule;
     use rand::SeedableRng;
     use rand_xoshiro::Xoshiro256PlusPlus;
@@ -596,7 +596,8 @@ mod tests {
 
     /// M1 after a first round on `first`, M2 after a deliberately short stage 1 on `second`.
     fn models(first: &Data, second: &Data) -> (DynamicsModel, DynamicsModel) {
-        let gemm: Arc<dyn Gemm<f32>> = Arc::new(MatrixMultiply::new(1).unwrap());
+        let gemm: Arc<dyn Gemm<f32>> =
+            crate::nn::gemm::default_f32(crate::nn::gemm::DEFAULT_THREADS).unwrap();
         let cfg = DynamicsConfig {
             hidden: vec![32, 32],
             members: 4,
