@@ -12,9 +12,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use dembpo::nn::Gemm;
 use dembpo::nn::gemm::{DEFAULT_THREADS, default_f32};
+use dembpo::nn::gemm_avx512::Avx512Gemm;
 use dembpo::nn::init::fill_uniform;
+use dembpo::nn::{Gemm, MatrixMultiply};
 use dembpo::rl::replay::{Batch, TransitionDims};
 use dembpo::rl::sac::{Sac, SacConfig};
 use rand::SeedableRng;
@@ -47,9 +48,19 @@ fn update_flops(h: &[usize], rows: usize) -> u64 {
     (2 * rows * (critic_train + critic_target + critic_pi + actor_train + actor_next)) as u64
 }
 
-fn sac_update(c: &mut Criterion) {
+/// CPU time of the calling thread.
+fn thread_cpu() -> Duration {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid out-pointer; CLOCK_THREAD_CPUTIME_ID is always supported on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+fn bench_on(c: &mut Criterion, name: &str, gemm: Arc<dyn Gemm<f32>>, cpu_time: bool) {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
-    let gemm: Arc<dyn Gemm<f32>> = default_f32(DEFAULT_THREADS).unwrap();
     let config = SacConfig::default();
     let flops = update_flops(&config.hidden, BATCH);
     let mut sac = Sac::new(OBS, ACT, config, gemm, &mut rng).unwrap();
@@ -60,10 +71,36 @@ fn sac_update(c: &mut Criterion) {
     fill_uniform(&mut batch.reward, 1.0, &mut rng);
     let mut group = c.benchmark_group("sac");
     group.throughput(Throughput::Elements(flops));
-    group.bench_function("update_hopper", |b| {
-        b.iter(|| black_box(sac.update_with_batch(&batch, &mut rng).unwrap()))
+    group.bench_function(name, |b| {
+        if cpu_time {
+            b.iter_custom(|iters| {
+                let start = thread_cpu();
+                for _ in 0..iters {
+                    black_box(sac.update_with_batch(&batch, &mut rng).unwrap());
+                }
+                thread_cpu() - start
+            })
+        } else {
+            b.iter(|| black_box(sac.update_with_batch(&batch, &mut rng).unwrap()))
+        }
     });
     group.finish();
+}
+
+fn sac_update(c: &mut Criterion) {
+    bench_on(
+        c,
+        "update_hopper",
+        default_f32(DEFAULT_THREADS).unwrap(),
+        false,
+    );
+    let fallback = MatrixMultiply::new(DEFAULT_THREADS).unwrap();
+    bench_on(
+        c,
+        "update_hopper_1t",
+        Arc::new(Avx512Gemm::new(1, fallback)),
+        true,
+    );
 }
 
 criterion_group! {

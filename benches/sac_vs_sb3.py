@@ -8,7 +8,9 @@ Both sides use 2 threads. SB3: SAC("MlpPolicy") on Hopper-v5 with its defaults (
 batch 256, automatic entropy), the replay buffer filled by 2 000 random steps through `learn`
 (learning_starts = 2 000, so no update happens there), then `model.train(1, 256)` timed as the
 median of 15 samples, each the mean of enough updates to last >= 0.5 s, after 50 warm-up
-updates. One SB3 update samples its batch from the buffer; ours gets a fixed batch (sampling
+updates. Each side also runs on one thread timed in thread CPU time (dembpo's
+`update_hopper_1t`, SB3 with `torch.set_num_threads(1)` and `time.thread_time`), which time
+spent descheduled on a shared machine does not inflate. One SB3 update samples its batch from the buffer; ours gets a fixed batch (sampling
 256 rows is ~10 us of the loop, outside the update). dembpo: criterion's median, read from
 $CARGO_TARGET_DIR/criterion (default target/). The load average before and after is printed,
 since the machine is shared.
@@ -41,34 +43,34 @@ def run_cargo():
     )
 
 
-def ours_seconds():
+def ours_seconds(name="update_hopper"):
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    est = target / "criterion" / "sac" / "update_hopper" / "new" / "estimates.json"
+    est = target / "criterion" / "sac" / name / "new" / "estimates.json"
     with open(est) as f:
         return json.load(f)["median"]["point_estimate"] * 1e-9
 
 
-def sb3_seconds():
+def sb3_seconds(threads=THREADS, clock=time.perf_counter):
     import gymnasium as gym
     import torch
     from stable_baselines3 import SAC
 
-    torch.set_num_threads(THREADS)
+    torch.set_num_threads(threads)
     env = gym.make("Hopper-v5")
     model = SAC("MlpPolicy", env, learning_starts=2_000, batch_size=256, seed=0, device="cpu")
     model.learn(total_timesteps=2_000)
     for _ in range(50):
         model.train(gradient_steps=1, batch_size=256)
-    t0 = time.perf_counter()
+    t0 = clock()
     model.train(gradient_steps=1, batch_size=256)
-    once = time.perf_counter() - t0
+    once = max(clock() - t0, 1e-6)
     iters = max(1, int(0.5 / once))
     samples = []
     for _ in range(15):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(iters):
             model.train(gradient_steps=1, batch_size=256)
-        samples.append((time.perf_counter() - t0) / iters)
+        samples.append((clock() - t0) / iters)
     return statistics.median(samples), torch.__version__
 
 
@@ -81,25 +83,27 @@ def main():
     if not a.skip_cargo:
         run_cargo()
     ours = ours_seconds()
+    ours_1t = ours_seconds("update_hopper_1t")
     theirs, torch_version = sb3_seconds()
+    theirs_1t, _ = sb3_seconds(threads=1, clock=time.thread_time)
     after = load()
     import stable_baselines3
 
-    ratio = theirs / ours
+    rows = [
+        ("2 threads, wall", ours, theirs),
+        ("1 thread, thread CPU time", ours_1t, theirs_1t),
+    ]
     if a.markdown:
-        print("| workload | dembpo | SB3 %s (torch %s) | ratio | bar |" % (stable_baselines3.__version__, torch_version))
-        print("|---|---|---|---|---|")
-        print(
-            f"| SAC update, Hopper dims, batch 256 | {ours * 1e3:.2f} ms | {theirs * 1e3:.2f} ms "
-            f"| {ratio:.2f}x | >= 3x |"
-        )
+        print(f"| SAC update, Hopper dims, batch 256 | dembpo | SB3 {stable_baselines3.__version__} "
+              f"(torch {torch_version}) | ratio | bar |")
+        print("|---|---:|---:|---:|---:|")
+        for name, o, t in rows:
+            print(f"| {name} | {o * 1e3:.2f} ms | {t * 1e3:.2f} ms | {t / o:.2f}x | >= 3x |")
     else:
-        print(f"dembpo SAC update (Hopper dims, batch 256): {ours * 1e3:.3f} ms")
-        print(
-            f"SB3 {stable_baselines3.__version__} SAC.train(1, 256), torch {torch_version}: "
-            f"{theirs * 1e3:.3f} ms (DESIGN reference {SB3_REFERENCE_MS} ms)"
-        )
-        print(f"ratio: {ratio:.2f}x (bar >= 3x)")
+        for name, o, t in rows:
+            print(f"{name}: dembpo {o * 1e3:.3f} ms, SB3 {stable_baselines3.__version__} "
+                  f"(torch {torch_version}) {t * 1e3:.3f} ms, ratio {t / o:.2f}x (bar >= 3x)")
+        print(f"(DESIGN reference for SB3: {SB3_REFERENCE_MS} ms/update, 2 threads, idle machine)")
     print(f"load average before: {before}; after: {after}")
 
 
