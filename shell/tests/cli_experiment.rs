@@ -68,12 +68,20 @@ fn complete(out: &Path) -> Vec<PathBuf> {
 fn interrupted_experiment_resumes_and_plots() {
     let out = tmp("compare");
     // First invocation: interrupt it once the first run has finished.
-    let mut child = experiment(&out)
-        .process_group(0)
+    let mut cmd = experiment(&out);
+    cmd.process_group(0)
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+        .stderr(Stdio::null());
+    // A shell starts background jobs with SIGINT ignored, and children inherit that; restore the
+    // default so the experiment reacts to Ctrl-C as in a terminal, however this test was started.
+    // SAFETY: `signal` is async-signal-safe and the closure touches nothing else.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            Ok(())
+        });
+    }
+    let mut child = cmd.spawn().unwrap();
     let start = Instant::now();
     while complete(&out).is_empty() {
         assert!(

@@ -102,18 +102,15 @@ fn solves(algo: &str, seed: u64) {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-// Ignored until verified on the final engine: a run of this exact configuration solved the
-// pendulum at step 4000 on an earlier build, but the GEMM kernels changed afterwards (different
-// rounding, different trajectories) and the rerun was not finished when the session ended.
-// Run with `cargo test -p dembpo --release --test model_based -- --ignored`.
+// Verified with the release build of the current engine: MBPO reaches 1000 at step 4000 and
+// DEMBPO at step 2250 (benches/RESULTS.md). A change of the GEMM's rounding changes the
+// trajectories, so a kernel change must re-check these seeds.
 #[test]
-#[ignore = "seed not yet re-verified on the current GEMM kernels; see the comment"]
 fn mbpo_solves_inverted_pendulum_within_5000_steps() {
     solves("mbpo", 0);
 }
 
 #[test]
-#[ignore = "no seed verified to solve within 5000 steps yet; see the comment above"]
 fn dembpo_solves_inverted_pendulum_within_5000_steps() {
     solves("dembpo", 0);
 }
