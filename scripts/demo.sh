@@ -6,7 +6,7 @@
 #   3. the learning curve as a PNG;
 #   4. the export of the trained networks (dembpo-core's format and safetensors);
 #   5. the exported policy evaluated through dembpo-core's inference in the real environment.
-# Extra arguments go to `dembpo train` (e.g. --seed 3, or --algo mbpo).
+# Extra arguments go to `dembpo train` after the demo's own (e.g. --set train.eval_episodes=5).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
