@@ -26,6 +26,10 @@ cargo fmt --all -- --check
 step "cargo clippy (all targets, warnings are errors)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
+step "release build (the model-based integration tests train with it, see shell/tests/model_based.rs)"
+cargo build --release --locked -p dembpo
+export DEMBPO_BIN="$root/target/release/dembpo"
+
 step "cargo test (workspace)"
 cargo test --workspace --locked
 
