@@ -55,9 +55,11 @@ pub struct ReversePolicy {
     grad_mean: Vec<f32>,
     grad_logvar: Vec<f32>,
     grad_raw: Vec<f32>,
-    /// Predict-path buffers, grown on demand.
+    /// Predict-path buffers, grown on demand and reused between calls.
     raw: Vec<f32>,
     noise: Vec<f32>,
+    sample_logvar: Vec<f32>,
+    predict: Option<(usize, PredictWorkspace<f32>)>,
 }
 
 impl ReversePolicy {
@@ -90,6 +92,8 @@ impl ReversePolicy {
             grad_raw: vec![0.0; 2 * b * act_dim],
             raw: Vec::new(),
             noise: Vec::new(),
+            sample_logvar: Vec::new(),
+            predict: None,
             cfg,
             obs_dim,
             act_dim,
@@ -165,10 +169,13 @@ impl ReversePolicy {
         logvar: &mut [f32],
     ) -> Result<(), NnError> {
         let n = next_obs.len() / self.obs_dim.max(1);
-        let mut ws: PredictWorkspace<f32> = self.mlp.predict_workspace(n);
+        if self.predict.as_ref().is_none_or(|(cap, _)| *cap < n) {
+            self.predict = Some((n, self.mlp.predict_workspace(n)));
+        }
+        let (_, ws) = self.predict.as_mut().expect("set just above");
         self.raw.resize(2 * n * self.act_dim, 0.0);
         self.mlp
-            .predict_with_workspace(next_obs, &mut ws, &mut self.raw)?;
+            .predict_with_workspace(next_obs, ws, &mut self.raw)?;
         self.head
             .forward_into(self.mlp.params(), &self.raw, mean, logvar)
     }
@@ -181,14 +188,20 @@ impl BatchPolicy for ReversePolicy {
         rng: &mut dyn RngCore,
         actions: &mut [f32],
     ) -> Result<(), String> {
-        let mut logvar = vec![0.0; actions.len()];
-        self.predict_into(states, actions, &mut logvar)
-            .map_err(|e| e.to_string())?;
+        // The log-variances go into a buffer kept between calls (taken out while predict_into
+        // borrows self).
+        let mut logvar = std::mem::take(&mut self.sample_logvar);
+        logvar.resize(actions.len(), 0.0);
+        if let Err(e) = self.predict_into(states, actions, &mut logvar) {
+            self.sample_logvar = logvar;
+            return Err(e.to_string());
+        }
         self.noise.resize(actions.len(), 0.0);
         fill_standard_normal(rng, &mut self.noise);
         for ((a, lv), z) in actions.iter_mut().zip(&logvar).zip(&self.noise) {
             *a = (*a + std_from_logvar(*lv) * z).clamp(-1.0, 1.0);
         }
+        self.sample_logvar = logvar;
         Ok(())
     }
 }

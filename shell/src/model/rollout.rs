@@ -22,6 +22,7 @@ use super::dataset::Direction;
 use super::dynamics::DynamicsModel;
 use crate::env::Termination;
 use crate::nn::NnError;
+use crate::nn::ensemble::EnsemblePredictWorkspace;
 
 /// Rows per ensemble forward pass: bounds the activations' memory (7 members × 16 384 rows ×
 /// 200 floats ≈ 92 MB per layer) whatever the number of start states.
@@ -63,6 +64,9 @@ pub struct RolloutScratch {
     noise: Vec<f32>,
     elite_means: Vec<f32>,
     elite_stds: Vec<f32>,
+    counts: Vec<u32>,
+    /// The ensemble's inference buffers and the rows per member they were sized for.
+    predict: Option<(usize, EnsemblePredictWorkspace<f32>)>,
 }
 
 fn grow(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
@@ -181,13 +185,14 @@ fn step_chunk(
         }
         (n, false)
     } else {
-        let mut counts = vec![0u32; e];
+        sc.counts.clear();
+        sc.counts.resize(e, 0);
         sc.slot.clear();
         for &m in &sc.members {
-            sc.slot.push(counts[m as usize]);
-            counts[m as usize] += 1;
+            sc.slot.push(sc.counts[m as usize]);
+            sc.counts[m as usize] += 1;
         }
-        let b = counts.iter().copied().max().unwrap_or(0) as usize;
+        let b = sc.counts.iter().copied().max().unwrap_or(0) as usize;
         let x = grow(&mut sc.grouped, e * b * d_in);
         x.fill(0.0);
         for i in 0..n {
@@ -198,11 +203,23 @@ fn step_chunk(
         (b, true)
     };
     let total = e * rows_per_member * d;
-    let mut ws = model.ensemble().predict_workspace(rows_per_member);
+    // Inference buffers are sized once for the largest block seen and reused across model steps
+    // and rounds (they grow only when a round needs more rows per member).
+    if sc
+        .predict
+        .as_ref()
+        .is_none_or(|(cap, _)| *cap < rows_per_member)
+    {
+        sc.predict = Some((
+            rows_per_member,
+            model.ensemble().predict_workspace(rows_per_member),
+        ));
+    }
+    let (_, ws) = sc.predict.as_mut().expect("set just above");
     let (mean, logvar) = (grow(&mut sc.mean, total), grow(&mut sc.logvar, total));
     model.ensemble().predict_with_workspace(
         &sc.grouped[..e * rows_per_member * d_in],
-        &mut ws,
+        ws,
         mean,
         logvar,
     )?;
