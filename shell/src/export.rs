@@ -246,7 +246,8 @@ pub fn write_network_files(
     Ok(())
 }
 
-/// Write to `<path>.tmp`, sync, rename over `path`.
+/// Write to `<path>.tmp`, sync, rename over `path`, sync the folder (so the rename itself
+/// survives a power cut). A crash at any point leaves either the old file or the new one.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     use std::io::Write;
     let tmp = path.with_extension(format!(
@@ -258,7 +259,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         f.write_all(bytes)?;
         f.sync_all()?;
     }
-    std::fs::rename(&tmp, path)
+    std::fs::rename(&tmp, path)?;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    std::fs::File::open(dir)?.sync_all()
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! dembpo: the std shell around dembpo-core — MuJoCo environments, the NN training engine,
 //! algorithms, CLI.
 
+pub mod checkpoint;
 pub mod env;
 pub mod export;
 pub mod model;

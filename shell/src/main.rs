@@ -12,7 +12,13 @@ fn main() -> ExitCode {
     match cli::run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("error: {}", cli::one_line(&err));
+            // An interruption is what the user asked for: said plainly, not as an error.
+            let prefix = if cli::interruption(&err).is_some() {
+                ""
+            } else {
+                "error: "
+            };
+            eprintln!("{prefix}{}", cli::one_line(&err));
             ExitCode::from(cli::exit_code(&err))
         }
     }

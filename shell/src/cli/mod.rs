@@ -118,7 +118,20 @@ fn is_bad_input(err: &anyhow::Error) -> bool {
     })
 }
 
+/// The signal that stopped a run after its checkpoint was written, if that is what `err` is.
+pub fn interruption(err: &anyhow::Error) -> Option<i32> {
+    err.chain()
+        .find_map(|e| match e.downcast_ref::<dembpo::rl::TrainError>() {
+            Some(dembpo::rl::TrainError::Interrupted { signal, .. }) => Some(*signal),
+            _ => None,
+        })
+}
+
+/// 2 for bad input, 128 + the signal for an interrupted run (130 SIGINT, 143 SIGTERM), else 1.
 pub fn exit_code(err: &anyhow::Error) -> u8 {
+    if let Some(signal) = interruption(err) {
+        return u8::try_from(128 + signal).unwrap_or(1);
+    }
     if is_bad_input(err) { 2 } else { 1 }
 }
 

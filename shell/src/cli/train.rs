@@ -4,8 +4,15 @@
 //! flags (`--algo`, `--env`, `--steps`, `--seed`), then each `--set key=value` in order — and
 //! written as `config.toml` into the run folder, beside `progress.csv` (one row per episode, with
 //! the learner's metrics averaged over the updates since the previous row) and `eval.csv`.
+//!
+//! Checkpoints go to `checkpoints/` every `train.checkpoint_interval` steps, at the end, and on
+//! SIGINT or SIGTERM (then the run stops with exit code 130 or 143; a second signal exits at
+//! once, leaving the checkpoints already written intact). `--resume DIR` continues a run from
+//! its newest checkpoint, byte for byte as if it had never stopped.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize};
 
 use anyhow::Context;
 use clap::Args;
@@ -50,6 +57,15 @@ pub struct TrainArgs {
     /// No progress bar and no start line (for logs and tests).
     #[arg(long)]
     pub quiet: bool,
+    /// Continue the run in DIR from its newest checkpoint. Its configuration comes from the
+    /// checkpoint, so no other setting may be given.
+    #[arg(long, value_name = "DIR", conflicts_with_all = [
+        "algo", "env", "steps", "seed", "lambda", "rollout", "config", "sets", "out"
+    ])]
+    pub resume: Option<PathBuf>,
+    /// With --resume: the checkpoint to continue from (default: the newest in DIR/checkpoints).
+    #[arg(long, value_name = "FILE", requires = "resume")]
+    pub checkpoint: Option<PathBuf>,
 }
 
 fn config_error(e: ConfigError) -> anyhow::Error {
@@ -100,11 +116,32 @@ pub fn resolve_config(args: &TrainArgs) -> anyhow::Result<config::TrainConfig> {
     Ok(config)
 }
 
+/// SIGINT and SIGTERM set the returned flag to their number, which the loop polls after every
+/// step; a second one while the first is being handled exits at once (130 / 143).
+fn install_signal_handlers() -> anyhow::Result<Arc<AtomicUsize>> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let stop = Arc::new(AtomicUsize::new(0));
+    let seen = Arc::new(AtomicBool::new(false));
+    for (signal, code) in [(SIGINT, 130), (SIGTERM, 143)] {
+        // Handlers run in registration order: the exit checks whether one came before.
+        signal_hook::flag::register_conditional_shutdown(signal, code, seen.clone())
+            .and_then(|_| signal_hook::flag::register(signal, seen.clone()))
+            .and_then(|_| signal_hook::flag::register_usize(signal, stop.clone(), signal as usize))
+            .context("cannot install the signal handlers")?;
+    }
+    Ok(stop)
+}
+
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    let fault = train::Fault::from_env().map_err(config_error)?;
+    if let Some(dir) = &args.resume {
+        return resume(&args, dir, fault);
+    }
     let mut config = resolve_config(&args)?;
     let mut env = dembpo::rl::train::make_config_env(&config)?;
     let spec = env.spec().clone();
     config.resolve_for_env(spec.act_dim);
+    config.validate().map_err(config_error)?;
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(format!(
             "{}-{}-s{}",
@@ -114,12 +151,90 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         ))
     });
     let run = RunDir::create(&out).map_err(|e| match e {
-        RunDirError::NotEmpty(_) => bad_input(e.to_string()),
+        RunDirError::NotEmpty(_) => bad_input(format!(
+            "{e}; to continue the run in it: dembpo train --resume {}",
+            out.display()
+        )),
         e => anyhow::Error::new(e),
     })?;
     run.write_config(&config)?;
+    let control = train::RunControl {
+        stop: Some(install_signal_handlers()?),
+        resume: None,
+        fault,
+    };
+    run_training(&config, &run, env.as_mut(), args.quiet, &control)
+}
 
-    let bar = if args.quiet {
+/// `--resume DIR [--checkpoint FILE]`.
+fn resume(args: &TrainArgs, dir: &Path, fault: Option<train::Fault>) -> anyhow::Result<()> {
+    let ckpt_dir = dir.join(dembpo::checkpoint::DIR);
+    let path = match &args.checkpoint {
+        Some(p) => p.clone(),
+        None => match dembpo::checkpoint::list(&ckpt_dir)
+            .map_err(|e| bad_input(e.to_string()))?
+            .pop()
+        {
+            Some((_, p)) => p,
+            None => {
+                return Err(bad_input(format!(
+                    "nothing to resume: {} holds no checkpoint",
+                    ckpt_dir.display()
+                )));
+            }
+        },
+    };
+    let point = train::ResumePoint::read(&path).map_err(|e| bad_input(e.to_string()))?;
+    if point.meta.finished {
+        return Err(bad_input(format!(
+            "the run in {} finished at step {}; nothing to resume",
+            dir.display(),
+            point.meta.step
+        )));
+    }
+    let config_path = dir.join("config.toml");
+    let on_disk = std::fs::read_to_string(&config_path)
+        .map_err(|e| bad_input(format!("cannot read {}: {e}", config_path.display())))?;
+    if on_disk != point.meta.config {
+        return Err(bad_input(format!(
+            "{} differs from the configuration of checkpoint {}: the folder holds a different run",
+            config_path.display(),
+            path.display()
+        )));
+    }
+    let config: config::TrainConfig = toml::from_str(&point.meta.config)
+        .map_err(|e| bad_input(format!("checkpoint {}: {e}", path.display())))?;
+    config.validate().map_err(config_error)?;
+    let mut env = dembpo::rl::train::make_config_env(&config)?;
+    let run = RunDir::reopen(dir, point.meta.csv.clone())?;
+    if !args.quiet {
+        println!(
+            "resuming {} from {} (step {} of {})",
+            dir.display(),
+            path.display(),
+            point.meta.step,
+            config.steps
+        );
+    }
+    let control = train::RunControl {
+        stop: Some(install_signal_handlers()?),
+        resume: Some(point),
+        fault,
+    };
+    run_training(&config, &run, env.as_mut(), args.quiet, &control)
+}
+
+/// The progress bar, the loop, and the closing line.
+fn run_training(
+    config: &config::TrainConfig,
+    run: &RunDir,
+    env: &mut dyn dembpo::env::Env,
+    quiet: bool,
+    control: &train::RunControl,
+) -> anyhow::Result<()> {
+    let spec = env.spec().clone();
+    let out = run.path().to_path_buf();
+    let bar = if quiet {
         ProgressBar::hidden()
     } else {
         println!(
@@ -143,11 +258,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 },
             ),
     );
-    let summary = train::train(&config, &run, &bar, env.as_mut())
+    let summary = train::train(config, run, &bar, env, control)
         .with_context(|| format!("training {} on {}", config.algo.name(), spec.id))?;
     let eval = |e: Option<(u64, f64)>| {
         e.map_or("none".to_string(), |(s, r)| format!("{r:.1} at step {s}"))
     };
+    let taken = (summary.steps + 1).saturating_sub(summary.first_step);
     println!(
         "{} on {}: {} steps, {} episodes, last eval {}, best eval {}, {:.0} steps/s, replay {:.1} MB; run folder {}",
         config.algo.name(),
@@ -156,7 +272,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         summary.episodes,
         eval(summary.last_eval()),
         eval(summary.best_eval()),
-        summary.steps as f64 / summary.seconds.max(1e-9),
+        taken as f64 / summary.seconds.max(1e-9),
         summary.replay_bytes as f64 / 1e6,
         out.display()
     );

@@ -126,7 +126,9 @@ pub struct Step {
 }
 
 /// One MuJoCo environment. Observations are f64, exactly as Gymnasium's.
-pub trait Env: Send {
+/// Environments are [`crate::checkpoint::Persist`]: a checkpoint holds their exact mid-episode
+/// state.
+pub trait Env: Send + crate::checkpoint::Persist {
     fn spec(&self) -> &EnvSpec;
 
     /// Gymnasium id.

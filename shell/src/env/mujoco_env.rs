@@ -271,9 +271,76 @@ impl<T: Task> Env for MujocoEnv<T> {
     }
 }
 
+/// The simulation ([`Sim::save_state`]), the reset-noise generator and the episode's step count.
+impl<T: Task> crate::checkpoint::Persist for MujocoEnv<T> {
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        self.sim.save_state(w);
+        w.rng("noise", &self.noise.0);
+        w.usize("elapsed", self.elapsed);
+    }
+    fn load_state(
+        &mut self,
+        r: &mut crate::checkpoint::StateReader<'_>,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        self.sim.load_state(r)?;
+        self.noise = Noise(r.rng("noise")?);
+        self.elapsed = r.usize("elapsed")?;
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use crate::env::{Env, EnvError, make_env};
+
+    /// Steps `n` seeded random actions; returns the bits of every observation and reward.
+    fn trajectory(env: &mut dyn Env, seed: u64, n: usize) -> Vec<u64> {
+        use rand::{Rng, SeedableRng};
+        let spec = env.spec().clone();
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
+        let mut obs = vec![0.0; spec.obs_dim];
+        let mut bits = Vec::new();
+        for _ in 0..n {
+            let a: Vec<f64> = (0..spec.act_dim)
+                .map(|i| rng.random_range(spec.action_low[i]..=spec.action_high[i]))
+                .collect();
+            let info = env.step_into(&a, &mut obs).unwrap();
+            bits.extend(obs.iter().map(|v| v.to_bits()));
+            bits.push(info.reward.to_bits());
+            bits.push(u64::from(info.terminated) | u64::from(info.truncated) << 1);
+        }
+        bits
+    }
+
+    /// A checkpointed environment continues bit for bit, in every environment: MuJoCo's
+    /// integration state (with the solver's warm start, which contacts use) and the body
+    /// positions the next step reads before it steps.
+    #[test]
+    fn saved_state_continues_bit_for_bit() {
+        use crate::checkpoint::{StateReader, StateWriter};
+        for id in crate::env::ENV_IDS {
+            let mut env = make_env(id).unwrap();
+            let mut obs = vec![0.0; env.spec().obs_dim];
+            env.reset_into(Some(5), &mut obs).unwrap();
+            // mid-episode, with contacts established
+            trajectory(env.as_mut(), 1, 60);
+            let mut w = StateWriter::new();
+            env.save_state(&mut w);
+            let payload = w.into_payload();
+            let expected = trajectory(env.as_mut(), 2, 40);
+
+            let mut fresh = make_env(id).unwrap();
+            fresh.reset_into(Some(99), &mut obs).unwrap();
+            trajectory(fresh.as_mut(), 3, 7);
+            let mut r = StateReader::new(&payload);
+            fresh.load_state(&mut r).unwrap();
+            r.finish().unwrap();
+            assert!(
+                trajectory(fresh.as_mut(), 2, 40) == expected,
+                "{id}: the restored environment diverges"
+            );
+        }
+    }
 
     fn state(env: &dyn Env) -> Vec<f64> {
         let mut obs = vec![0.0; env.spec().obs_dim];

@@ -153,6 +153,44 @@ impl Sim {
         self.data.forward();
     }
 
+    /// What a checkpoint keeps of the simulation, so that the next steps repeat bit for bit:
+    /// MuJoCo's integration state (`mj_getState` with `mjSTATE_INTEGRATION`: time, qpos, qvel,
+    /// act, the solver's warm start, ctrl, …), plus the derived body positions `xpos` and
+    /// `xipos` as the last step left them. Those two are read *before* the next `mj_step` (Ant's
+    /// and Humanoid's x velocity); recomputing them with `mj_forward` would give the positions
+    /// at the new qpos, while the uninterrupted run has them from the last substep's forward
+    /// pass, so they are saved rather than recomputed.
+    pub fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        let spec = mujoco_rs::mujoco_c::mjtState::mjSTATE_INTEGRATION as u32;
+        w.f64s("mj_state", &self.data.state(spec));
+        w.f64s("xpos", self.data.xpos().as_flattened());
+        w.f64s("xipos", self.data.xipos().as_flattened());
+    }
+
+    /// Restores [`Self::save_state`]'s record.
+    pub fn load_state(
+        &mut self,
+        r: &mut crate::checkpoint::StateReader<'_>,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        let spec = mujoco_rs::mujoco_c::mjtState::mjSTATE_INTEGRATION as u32;
+        let mut state = vec![0.0; self.model.state_size(spec)];
+        r.f64s_into("mj_state", &mut state)?;
+        if let Some(i) = state.iter().position(|v| !v.is_finite()) {
+            return Err(crate::checkpoint::CheckpointError::Invalid {
+                name: "mj_state".into(),
+                reason: format!("element {i} is {}", state[i]),
+            });
+        }
+        self.data.set_state(&state, spec).map_err(|e| {
+            crate::checkpoint::CheckpointError::Invalid {
+                name: "mj_state".into(),
+                reason: format!("{e:?}"),
+            }
+        })?;
+        r.f64s_into("xpos", self.data.xpos_mut().as_flattened_mut())?;
+        r.f64s_into("xipos", self.data.xipos_mut().as_flattened_mut())
+    }
+
     /// Gymnasium's `do_simulation`: ctrl ← action, `mj_step` × frame_skip, `mj_rnePostConstraint`.
     /// The action's length and finiteness are checked by the caller.
     pub fn do_simulation(&mut self, action: &[f64]) {

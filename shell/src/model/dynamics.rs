@@ -127,6 +127,10 @@ pub struct DynamicsModel {
     rounds: usize,
     rng: Xoshiro256PlusPlus,
     train_ws: EnsembleWorkspace<f32>,
+    /// The sane range of a prediction, per predicted state dimension then the reward: the real
+    /// data's range widened by its own width plus one on each side (see [`Self::sane_range`]).
+    pred_low: Vec<f32>,
+    pred_high: Vec<f32>,
 }
 
 impl DynamicsModel {
@@ -158,6 +162,8 @@ impl DynamicsModel {
             rounds: 0,
             rng,
             train_ws,
+            pred_low: vec![f32::MIN; obs_dim + 1],
+            pred_high: vec![f32::MAX; obs_dim + 1],
         })
     }
 
@@ -197,6 +203,38 @@ impl DynamicsModel {
     pub fn targets(&self) -> usize {
         self.obs_dim + 1
     }
+    /// Bounds `(low, high)` of a sane prediction: per state dimension (the predicted next or
+    /// previous state), then the reward. From the last round's real data: `[min − w, max + w]`
+    /// with `w = max − min + 1`. Rollouts clip predictions to them and count what they clipped.
+    pub fn sane_range(&self) -> (&[f32], &[f32]) {
+        (&self.pred_low, &self.pred_high)
+    }
+
+    /// Widened per-dimension ranges of the states (first `obs_dim` input columns: states of
+    /// the same space as the predictions in both directions) and of the reward target.
+    fn fit_sane_range(&mut self, inputs: &[f32], targets: &[f32]) {
+        let (s, d_in, d_out) = (self.obs_dim, self.inputs(), self.targets());
+        let (lo, hi) = (&mut self.pred_low, &mut self.pred_high);
+        lo.fill(f32::INFINITY);
+        hi.fill(f32::NEG_INFINITY);
+        let mut widen = |k: usize, v: f32| {
+            lo[k] = lo[k].min(v);
+            hi[k] = hi[k].max(v);
+        };
+        for row in inputs.chunks_exact(d_in) {
+            for (k, &v) in row[..s].iter().enumerate() {
+                widen(k, v);
+            }
+        }
+        for row in targets.chunks_exact(d_out) {
+            widen(s, row[s]);
+        }
+        for (l, h) in lo.iter_mut().zip(hi.iter_mut()) {
+            let w = *h - *l + 1.0;
+            *l -= w;
+            *h += w;
+        }
+    }
 
     /// One round of stage-1 training on all real transitions so far.
     pub fn train(&mut self, data: &Transitions<'_>) -> Result<TrainReport, DynamicsError> {
@@ -213,6 +251,7 @@ impl DynamicsModel {
         let (d_in, d_out) = (self.inputs(), self.targets());
         let (mut inputs, mut targets) = (Vec::new(), Vec::new());
         data.model_rows_into(self.cfg.direction, &mut inputs, &mut targets);
+        self.fit_sane_range(&inputs, &targets);
 
         // 1. Holdout split on a fresh permutation.
         let n = data.len();
@@ -477,6 +516,47 @@ fn replicate(x: &[f32], members: usize) -> Vec<f32> {
         out.extend_from_slice(x);
     }
     out
+}
+
+/// Everything a round changes: weights and bounds, Adam, the standardisers, elites, the round
+/// count, the generator of holdout splits and bootstrap orders, and the sane range.
+impl crate::checkpoint::Persist for DynamicsModel {
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        self.ensemble.params().save_state(w);
+        self.adam.save_state(w);
+        w.scope("input_norm", |w| self.input_norm.save_state(w));
+        w.scope("target_norm", |w| self.target_norm.save_state(w));
+        let elites: Vec<u64> = self.elites.iter().map(|&e| e as u64).collect();
+        w.u64s("elites", &elites);
+        w.usize("rounds", self.rounds);
+        w.rng("rng", &self.rng);
+        w.f32s("pred_low", &self.pred_low);
+        w.f32s("pred_high", &self.pred_high);
+    }
+    fn load_state(
+        &mut self,
+        r: &mut crate::checkpoint::StateReader<'_>,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        self.ensemble.params_mut().load_state(r)?;
+        self.adam.load_state(r)?;
+        r.scope("input_norm", |r| self.input_norm.load_state(r))?;
+        r.scope("target_norm", |r| self.target_norm.load_state(r))?;
+        let elites = r.u64s("elites")?;
+        if elites.is_empty() || elites.iter().any(|&e| e as usize >= self.cfg.members) {
+            return Err(crate::checkpoint::CheckpointError::Invalid {
+                name: "elites".into(),
+                reason: format!(
+                    "{elites:?} are not members of a {}-member ensemble",
+                    self.cfg.members
+                ),
+            });
+        }
+        self.elites = elites.into_iter().map(|e| e as usize).collect();
+        self.rounds = r.usize("rounds")?;
+        self.rng = r.rng("rng")?;
+        r.f32s_into("pred_low", &mut self.pred_low)?;
+        r.f32s_into("pred_high", &mut self.pred_high)
+    }
 }
 
 #[cfg(test)]

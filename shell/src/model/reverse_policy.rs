@@ -206,6 +206,21 @@ impl BatchPolicy for ReversePolicy {
     }
 }
 
+/// Weights and Adam state (its head's bounds are fixed).
+impl crate::checkpoint::Persist for ReversePolicy {
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        self.mlp.params().save_state(w);
+        self.adam.save_state(w);
+    }
+    fn load_state(
+        &mut self,
+        r: &mut crate::checkpoint::StateReader<'_>,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        self.mlp.params_mut().load_state(r)?;
+        self.adam.load_state(r)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

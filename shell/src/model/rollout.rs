@@ -67,6 +67,22 @@ pub struct RolloutScratch {
     counts: Vec<u32>,
     /// The ensemble's inference buffers and the rows per member they were sized for.
     predict: Option<(usize, EnsemblePredictWorkspace<f32>)>,
+    /// Predicted values outside the model's sane range, clipped to it, since the last
+    /// [`Self::take_fault_counts`].
+    clipped: u64,
+    /// Non-finite predicted values, replaced by the mean target (the data's mean delta or
+    /// reward), since the last [`Self::take_fault_counts`].
+    non_finite: u64,
+}
+
+impl RolloutScratch {
+    /// `(clipped, non-finite)` predicted values since the last call, and resets both.
+    pub fn take_fault_counts(&mut self) -> (u64, u64) {
+        let out = (self.clipped, self.non_finite);
+        self.clipped = 0;
+        self.non_finite = 0;
+        out
+    }
 }
 
 fn grow(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
@@ -225,20 +241,34 @@ fn step_chunk(
     )?;
 
     // Sample the chosen member's Gaussian, de-standardise, and add the delta to the known state.
+    // NOTE: a prediction that is not finite, or outside the model's sane range, must not reach
+    // the pool: non-finite deltas become the data's mean delta, values out of range are
+    // clipped, and both are counted (model.csv `rollout/non_finite`, `rollout/clipped`).
     let noise = grow(&mut sc.noise, n * d);
     fill_standard_normal(rng, noise);
     let (t_mu, t_sd) = (model.target_norm().mean(), model.target_norm().std());
+    let (low, high) = model.sane_range();
     for i in 0..n {
         let m = sc.members[i] as usize;
         let r = if grouped { sc.slot[i] as usize } else { i };
         let base = (m * rows_per_member + r) * d;
         for k in 0..d {
             let z = mean[base + k] + std_from_logvar(logvar[base + k]) * noise[i * d + k];
-            let delta = z * t_sd[k] + t_mu[k];
+            let mut delta = z * t_sd[k] + t_mu[k];
+            let known = if k < s { states[i * s + k] } else { 0.0 };
+            if !(known + delta).is_finite() {
+                sc.non_finite += 1;
+                delta = t_mu[k];
+            }
+            let mut v = known + delta;
+            if v < low[k] || v > high[k] {
+                sc.clipped += 1;
+                v = v.clamp(low[k], high[k]);
+            }
             if k < s {
-                out.states[i * s + k] = states[i * s + k] + delta;
+                out.states[i * s + k] = v;
             } else {
-                out.rewards[i] = delta;
+                out.rewards[i] = v;
             }
         }
     }

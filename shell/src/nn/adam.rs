@@ -229,6 +229,24 @@ impl<T: Scalar> AdamKernel<T> {
     }
 }
 
+/// Moments and step count (the learning rate and decay come from the configuration).
+impl crate::checkpoint::Persist for Adam<f32> {
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        w.f32s("adam_m", &self.state.m);
+        w.f32s("adam_v", &self.state.v);
+        w.u64("adam_step", self.state.step);
+    }
+    fn load_state(
+        &mut self,
+        r: &mut crate::checkpoint::StateReader<'_>,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        r.f32s_into("adam_m", &mut self.state.m)?;
+        r.f32s_into("adam_v", &mut self.state.v)?;
+        self.state.step = r.u64("adam_step")?;
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -190,6 +190,29 @@ impl<T: Scalar> Params<T> {
     }
 }
 
+/// Parameter values only: gradients are zeroed before every backward pass, so they are not
+/// state.
+impl crate::checkpoint::Persist for Params<f32> {
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        w.f32s("values", &self.values);
+    }
+    fn load_state(
+        &mut self,
+        r: &mut crate::checkpoint::StateReader<'_>,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        r.f32s_into("values", &mut self.values)
+    }
+}
+
+impl<T: Scalar> Params<T> {
+    /// The first non-finite value, as (tensor name, index within the tensor), if any.
+    pub fn first_non_finite(&self) -> Option<(&str, usize)> {
+        let i = self.values.iter().position(|v| !v.to_f64().is_finite())?;
+        let t = self.tensors.iter().find(|t| t.id.range().contains(&i))?;
+        Some((t.name.as_str(), i - t.id.range().start))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -75,6 +75,20 @@ impl<T: Scalar> Standardizer<T> {
     }
 }
 
+impl crate::checkpoint::Persist for Standardizer<f32> {
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        w.f32s("mean", &self.mean);
+        w.f32s("std", &self.std);
+    }
+    fn load_state(
+        &mut self,
+        r: &mut crate::checkpoint::StateReader<'_>,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        r.f32s_into("mean", &mut self.mean)?;
+        r.f32s_into("std", &mut self.std)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -121,6 +121,10 @@ pub struct LoopConfig {
     /// Stop early once an evaluation's mean return reaches this (none by default): for tests
     /// and sweeps that only ask "how many steps to solve it".
     pub stop_at_return: Option<f64>,
+    /// Env steps between checkpoints (`checkpoints/` in the run folder, the newest two kept;
+    /// `dembpo train --resume DIR` continues from the newest). A checkpoint is also written at
+    /// the end and on SIGINT/SIGTERM; 0 writes only those.
+    pub checkpoint_interval: u64,
 }
 
 impl Default for LoopConfig {
@@ -132,6 +136,7 @@ impl Default for LoopConfig {
             eval_episodes: 10,
             buffer_size: 1_000_000,
             stop_at_return: None,
+            checkpoint_interval: 10_000,
         }
     }
 }

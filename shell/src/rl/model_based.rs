@@ -31,6 +31,7 @@ use super::replay::{Batch, Pool, ReplayBuffer, Transition, TransitionDims};
 use super::run_dir::{Cell, CsvLog, RunDir};
 use super::sac::{ActMode, PolicyWorkspace, Sac, SacConfig, UpdateStats};
 use super::train::{Learner, Metrics, Stream, TrainError, rng_stream};
+use crate::checkpoint::{CheckpointError, Persist, StateReader, StateWriter};
 use crate::env::{EnvSpec, Termination};
 use crate::model::reverse_policy::{ReversePolicy, ReversePolicyConfig};
 use crate::model::rollout::{
@@ -321,7 +322,7 @@ pub fn variant_defaults(algo: &str) -> Option<(RolloutKind, LambdaSchedule, Bias
 const REVERSE_NLL: &str = "model/reverse_nll";
 
 /// `model.csv`: one row per model round.
-pub const MODEL_COLUMNS: [&str; 33] = [
+pub const MODEL_COLUMNS: [&str; 35] = [
     "round",
     "step",
     "epoch",
@@ -355,6 +356,8 @@ pub const MODEL_COLUMNS: [&str; 33] = [
     "rollout/backward_fraction",
     "rollout/pool_size",
     "rollout/pool_backward_fraction",
+    "rollout/clipped",
+    "rollout/non_finite",
 ];
 
 /// `timing.csv`: wall-clock seconds per phase since the previous round.
@@ -934,6 +937,7 @@ impl ModelBasedLearner {
         };
         let (fwd_len, fwd_err) = per_dir(Direction::Forward);
         let (bwd_len, bwd_err) = per_dir(Direction::Backward);
+        let (clipped, non_finite) = self.scratch.take_fault_counts();
         let t2 = Instant::now();
         self.timing.rollout += (t2 - t1).as_secs_f64();
 
@@ -983,6 +987,8 @@ impl ModelBasedLearner {
             Cell::Float(counts[1] as f64 / total),
             Cell::Int(replay.model().len() as u64),
             Cell::Float(self.pool_dirs.backward_fraction()),
+            Cell::Int(clipped),
+            Cell::Int(non_finite),
         ];
         self.model_log.write_row(&row)?;
         let since = self
@@ -1008,7 +1014,15 @@ impl ModelBasedLearner {
 }
 
 fn model_error(e: crate::model::dynamics::DynamicsError) -> TrainError {
-    TrainError::Model(format!("dynamics model: {e}"))
+    use crate::model::dynamics::DynamicsError;
+    match e {
+        DynamicsError::NotFinite { what, epoch } => TrainError::NonFinite {
+            what: format!("{what} of the dynamics model (epoch {epoch})"),
+            step: None,
+            last_checkpoint: None,
+        },
+        e => TrainError::Model(format!("dynamics model: {e}")),
+    }
 }
 
 fn stage2_error(e: crate::model::stage2::Stage2Error) -> TrainError {
@@ -1019,7 +1033,89 @@ fn policy_error(e: String) -> TrainError {
     TrainError::Model(format!("rollout policy: {e}"))
 }
 
+/// SAC, both ensembles and the reverse policy, every generator, the round count and the pool's
+/// direction bookkeeping (the pools themselves are the loop's; the logs' lengths the run
+/// folder's). Wall-clock timing is not state.
+impl Persist for ModelBasedLearner {
+    fn save_state(&self, w: &mut StateWriter) {
+        w.scope("sac", |w| self.sac.save_state(w));
+        w.scope("forward", |w| self.forward.save_state(w));
+        if let Some(b) = &self.backward {
+            w.scope("backward", |w| b.save_state(w));
+        }
+        if let Some(r) = &self.reverse {
+            w.scope("reverse_policy", |w| r.save_state(w));
+        }
+        w.rng("policy_rng", &self.policy_rng);
+        w.rng("replay_rng", &self.replay_rng);
+        w.rng("model_rng", &self.model_rng);
+        w.rng("rollout_rng", &self.rollout_rng);
+        w.u64("round", u64::from(self.round));
+        let runs: Vec<u64> = self
+            .pool_dirs
+            .runs
+            .iter()
+            .flat_map(|&(n, b)| [n as u64, u64::from(b)])
+            .collect();
+        w.u64s("pool_runs", &runs);
+        w.f64("reverse_nll_sum", self.reverse_nll.0);
+        w.u64("reverse_nll_count", self.reverse_nll.1);
+    }
+
+    fn load_state(&mut self, r: &mut StateReader<'_>) -> Result<(), CheckpointError> {
+        r.scope("sac", |r| self.sac.load_state(r))?;
+        r.scope("forward", |r| self.forward.load_state(r))?;
+        if let Some(b) = self.backward.as_mut() {
+            r.scope("backward", |r| b.load_state(r))?;
+        }
+        if let Some(p) = self.reverse.as_mut() {
+            r.scope("reverse_policy", |r| p.load_state(r))?;
+        }
+        self.policy_rng = r.rng("policy_rng")?;
+        self.replay_rng = r.rng("replay_rng")?;
+        self.model_rng = r.rng("model_rng")?;
+        self.rollout_rng = r.rng("rollout_rng")?;
+        self.round = u32::try_from(r.u64("round")?).map_err(|_| CheckpointError::Invalid {
+            name: "round".into(),
+            reason: "out of range".into(),
+        })?;
+        let runs = r.u64s("pool_runs")?;
+        let mut dirs = PoolDirections::default();
+        for pair in runs.chunks_exact(2) {
+            let n = pair[0] as usize;
+            dirs.runs.push_back((n, pair[1] != 0));
+            dirs.total += n;
+            if pair[1] != 0 {
+                dirs.backward += n;
+            }
+        }
+        self.pool_dirs = dirs;
+        self.reverse_nll = (r.f64("reverse_nll_sum")?, r.u64("reverse_nll_count")?);
+        Ok(())
+    }
+}
+
 impl Learner for ModelBasedLearner {
+    fn inject_loss_fault(&mut self) {
+        self.sac.inject_loss_fault();
+    }
+
+    fn first_non_finite_parameter(&self) -> Option<String> {
+        self.sac.first_non_finite_parameter().or_else(|| {
+            [Some(&self.forward), self.backward.as_ref()]
+                .into_iter()
+                .flatten()
+                .find_map(|m| {
+                    m.ensemble().params().first_non_finite().map(|(t, i)| {
+                        format!(
+                            "{:?} dynamics model parameter {t}[{i}]",
+                            m.config().direction
+                        )
+                    })
+                })
+        })
+    }
+
     fn export(&self, spec: &EnvSpec) -> Result<Vec<crate::export::NetworkFile>, TrainError> {
         use crate::export::{actor_file, ensemble_file, reverse_file};
         let mut nets = vec![
@@ -1076,11 +1172,12 @@ impl Learner for ModelBasedLearner {
                 s_next.copy_from_slice(t.next_obs);
                 a.copy_from_slice(t.action);
             })?;
-            if nll.is_finite() {
-                metrics.add(REVERSE_NLL, nll);
-                self.reverse_nll.0 += nll;
-                self.reverse_nll.1 += 1;
+            if !nll.is_finite() {
+                return Err(TrainError::non_finite("the reverse-policy loss"));
             }
+            metrics.add(REVERSE_NLL, nll);
+            self.reverse_nll.0 += nll;
+            self.reverse_nll.1 += 1;
         }
         // NOTE: nothing is learned before the random steps are in the buffer (as SAC).
         let init = self.init_steps.max(1);
@@ -1104,6 +1201,9 @@ impl Learner for ModelBasedLearner {
             let stats = self
                 .sac
                 .update_with_batch(&self.batch, &mut self.policy_rng)?;
+            if let Some(what) = stats.first_non_finite() {
+                return Err(TrainError::non_finite(what));
+            }
             metrics.add_all(&stats.metrics());
         }
         self.timing.policy += t0.elapsed().as_secs_f64();

@@ -365,6 +365,53 @@ impl ReplayBuffer {
     }
 }
 
+/// The filled part of the ring and its write position.
+impl crate::checkpoint::Persist for Pool {
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        let (o, a, n) = (self.dims.obs, self.dims.act, self.len);
+        w.usize("capacity", self.capacity);
+        w.usize("len", n);
+        w.usize("head", self.head);
+        w.f32s("obs", &self.obs[..n * o]);
+        w.f32s("action", &self.action[..n * a]);
+        w.f32s("reward", &self.reward[..n]);
+        w.f32s("next_obs", &self.next_obs[..n * o]);
+        w.f32s("terminated", &self.terminated[..n]);
+    }
+    fn load_state(
+        &mut self,
+        r: &mut crate::checkpoint::StateReader<'_>,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        use crate::checkpoint::CheckpointError;
+        let capacity = r.usize("capacity")?;
+        if capacity != self.capacity {
+            return Err(CheckpointError::Length {
+                name: "capacity".into(),
+                expected: self.capacity,
+                got: capacity,
+            });
+        }
+        let (len, head) = (r.usize("len")?, r.usize("head")?);
+        if len > capacity || head >= capacity.max(1) || (len < capacity && head != len) {
+            return Err(CheckpointError::Invalid {
+                name: "len/head".into(),
+                reason: format!(
+                    "{len} transitions with the next at {head} in a ring of {capacity}"
+                ),
+            });
+        }
+        let (o, a) = (self.dims.obs, self.dims.act);
+        r.f32s_into("obs", &mut self.obs[..len * o])?;
+        r.f32s_into("action", &mut self.action[..len * a])?;
+        r.f32s_into("reward", &mut self.reward[..len])?;
+        r.f32s_into("next_obs", &mut self.next_obs[..len * o])?;
+        r.f32s_into("terminated", &mut self.terminated[..len])?;
+        self.len = len;
+        self.head = head;
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,9 +7,11 @@
 //! metric has no value in that row. Rows are flushed as they are written, so a long run can be
 //! watched.
 
+use std::collections::BTreeMap;
 use std::fs;
-use std::io::{BufWriter, Write};
+use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use serde::Serialize;
 use thiserror::Error;
@@ -34,6 +36,9 @@ pub enum RunDirError {
         expected: usize,
         got: usize,
     },
+    /// Resuming found a log that does not fit the checkpoint.
+    #[error("{file}: {reason}; the run folder no longer matches its checkpoint")]
+    Resume { file: PathBuf, reason: String },
 }
 
 fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError {
@@ -41,10 +46,17 @@ fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> RunDirE
     move |source| RunDirError::Io { what, path, source }
 }
 
-/// A created, initially empty run folder.
+/// Byte lengths of the CSV logs of a run folder, by file name.
+pub type CsvLengths = BTreeMap<String, u64>;
+
+/// A run folder: created empty for a new run, or reopened to resume one.
 #[derive(Debug, Clone)]
 pub struct RunDir {
     path: PathBuf,
+    /// Current byte length of every log opened through [`RunDir::csv`] (for checkpoints).
+    lengths: Arc<Mutex<CsvLengths>>,
+    /// When resuming: the lengths the checkpoint recorded; logs are cut back to them.
+    resume: Option<CsvLengths>,
 }
 
 impl RunDir {
@@ -59,7 +71,32 @@ impl RunDir {
         fs::create_dir_all(path).map_err(io("cannot create run folder", path))?;
         Ok(Self {
             path: path.to_path_buf(),
+            lengths: Arc::default(),
+            resume: None,
         })
+    }
+
+    /// Reopens the existing run folder `path` to resume it: every log named in `lengths` is cut
+    /// back to its checkpointed length and appended to (rows written after the checkpoint are
+    /// dropped; they are written again, identically).
+    pub fn reopen(path: &Path, lengths: CsvLengths) -> Result<Self, RunDirError> {
+        if !path.is_dir() {
+            return Err(RunDirError::Io {
+                what: "cannot open run folder",
+                path: path.to_path_buf(),
+                source: std::io::Error::from(std::io::ErrorKind::NotFound),
+            });
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            lengths: Arc::default(),
+            resume: Some(lengths),
+        })
+    }
+
+    /// The byte length of every log opened so far.
+    pub fn csv_lengths(&self) -> CsvLengths {
+        self.lengths.lock().map(|l| l.clone()).unwrap_or_default()
     }
 
     pub fn path(&self) -> &Path {
@@ -73,9 +110,17 @@ impl RunDir {
         fs::write(&path, text).map_err(io("cannot write", &path))
     }
 
-    /// Creates `name` with the given header.
+    /// Creates `name` with the given header (when resuming: reopens it at its checkpointed
+    /// length, checking the header).
     pub fn csv(&self, name: &str, columns: &[&str]) -> Result<CsvLog, RunDirError> {
-        CsvLog::create(&self.path.join(name), columns)
+        let path = self.path.join(name);
+        let mut log = match self.resume.as_ref().and_then(|r| r.get(name)) {
+            Some(&len) => CsvLog::reopen(&path, columns, len)?,
+            None => CsvLog::create(&path, columns)?,
+        };
+        log.track = Some((name.to_string(), self.lengths.clone()));
+        log.publish();
+        Ok(log)
     }
 }
 
@@ -115,6 +160,10 @@ pub struct CsvLog {
     columns: Vec<String>,
     out: BufWriter<fs::File>,
     line: String,
+    /// Bytes in the file (every row is flushed, so this is also its length on disk).
+    written: u64,
+    /// Where the run folder keeps this log's length.
+    track: Option<(String, Arc<Mutex<CsvLengths>>)>,
 }
 
 impl CsvLog {
@@ -125,12 +174,59 @@ impl CsvLog {
             columns: columns.iter().map(|c| c.to_string()).collect(),
             out: BufWriter::new(file),
             line: String::new(),
+            written: 0,
+            track: None,
         };
         let header = columns.join(",");
         writeln!(log.out, "{header}")
             .and_then(|()| log.out.flush())
             .map_err(io("cannot write", path))?;
+        log.written = header.len() as u64 + 1;
         Ok(log)
+    }
+
+    /// Opens an existing log to append after its first `len` bytes (cutting anything after
+    /// them), after checking that its header is `columns`.
+    pub fn reopen(path: &Path, columns: &[&str], len: u64) -> Result<Self, RunDirError> {
+        let bad = |reason: String| RunDirError::Resume {
+            file: path.to_path_buf(),
+            reason,
+        };
+        let text = fs::read(path).map_err(io("cannot read", path))?;
+        if (text.len() as u64) < len {
+            return Err(bad(format!(
+                "it holds {} bytes, fewer than the {len} the checkpoint recorded",
+                text.len()
+            )));
+        }
+        let header = columns.join(",");
+        let first = text.split(|&b| b == b'\n').next().unwrap_or_default();
+        if first != header.as_bytes() {
+            return Err(bad("its header differs from this run's columns".into()));
+        }
+        let mut file = fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(io("cannot open", path))?;
+        file.set_len(len).map_err(io("cannot truncate", path))?;
+        file.seek(std::io::SeekFrom::End(0))
+            .map_err(io("cannot seek", path))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            columns: columns.iter().map(|c| c.to_string()).collect(),
+            out: BufWriter::new(file),
+            line: String::new(),
+            written: len,
+            track: None,
+        })
+    }
+
+    fn publish(&self) {
+        if let Some((name, lengths)) = &self.track
+            && let Ok(mut l) = lengths.lock()
+        {
+            l.insert(name.clone(), self.written);
+        }
     }
 
     pub fn columns(&self) -> &[String] {
@@ -163,7 +259,10 @@ impl CsvLog {
         self.out
             .write_all(self.line.as_bytes())
             .and_then(|()| self.out.flush())
-            .map_err(io("cannot write", &self.path))
+            .map_err(io("cannot write", &self.path))?;
+        self.written += self.line.len() as u64;
+        self.publish();
+        Ok(())
     }
 }
 

@@ -99,6 +99,9 @@ pub struct UpdateStats {
     pub entropy: f64,
     /// Mean critic target `y`.
     pub target_q_mean: f64,
+    /// Gradient norms before clipping of the critic and actor steps (checked, not logged).
+    pub critic_grad_norm: f64,
+    pub actor_grad_norm: f64,
 }
 
 impl UpdateStats {
@@ -113,6 +116,20 @@ impl UpdateStats {
             ("train/target_q_mean", self.target_q_mean),
             ("train/entropy", self.entropy),
         ]
+    }
+    /// The first loss or gradient of this update that is NaN or infinite, by name.
+    pub fn first_non_finite(&self) -> Option<&'static str> {
+        [
+            ("the critic loss", self.critic_loss),
+            ("the actor loss", self.actor_loss),
+            ("the temperature loss", self.alpha_loss),
+            ("the temperature α", self.alpha),
+            ("the critic gradient", self.critic_grad_norm),
+            ("the actor gradient", self.actor_grad_norm),
+        ]
+        .into_iter()
+        .find(|(_, v)| !v.is_finite())
+        .map(|(name, _)| name)
     }
     /// The names [`Self::metrics`] reports, in order.
     pub const METRIC_NAMES: [&'static str; 7] = [
@@ -176,6 +193,8 @@ pub struct Sac {
     ws: UpdateWorkspace,
     /// A one-row workspace for [`Sac::act_into`] (taken out while in use).
     act_ws: Option<PolicyWorkspace>,
+    /// Test hook: the next update reports a NaN critic loss ([`Sac::inject_loss_fault`]).
+    poison_next_loss: bool,
 }
 
 /// Every buffer of one update, sized for the batch once.
@@ -265,6 +284,7 @@ impl Sac {
             act_dim,
             target_entropy,
             act_ws: None,
+            poison_next_loss: false,
             actor,
             critic,
             critic_target,
@@ -470,7 +490,7 @@ impl Sac {
         self.critic.params_mut().zero_grad();
         self.critic
             .backward_with_workspace(grad_q, &mut ws.critic, Backward::PARAMS)?;
-        self.critic_opt.step(self.critic.params_mut())?;
+        let critic_grad_norm = self.critic_opt.step(self.critic.params_mut())?;
 
         // 5. Actor: mean(α log π(ã|s) − min_i Q_i(s, ã)) through the updated critics. The
         // gradient of the min goes to the smaller critic (ties: the first, as torch.min).
@@ -503,7 +523,7 @@ impl Sac {
         self.actor.params_mut().zero_grad();
         self.actor
             .backward_with_workspace(grad_raw, &mut ws.actor, Backward::PARAMS)?;
-        self.actor_opt.step(self.actor.params_mut())?;
+        let actor_grad_norm = self.actor_opt.step(self.actor.params_mut())?;
 
         // 6. Polyak-average the targets towards the critics.
         self.updates += 1;
@@ -516,8 +536,15 @@ impl Sac {
                 .polyak_update_from(self.critic.params(), self.config.tau as f32)?;
         }
 
+        let critic_loss = if std::mem::take(&mut self.poison_next_loss) {
+            f64::NAN
+        } else {
+            critic_loss
+        };
         Ok(UpdateStats {
             critic_loss,
+            critic_grad_norm,
+            actor_grad_norm,
             actor_loss,
             alpha: f64::from(alpha),
             alpha_loss: f64::from(alpha_loss),
@@ -525,6 +552,61 @@ impl Sac {
             entropy: -f64::from(mean_log_prob),
             target_q_mean: target_sum / b as f64,
         })
+    }
+}
+
+impl Sac {
+    /// Test hook (`DEMBPO_TEST_FAULT=loss:STEP`): the next update reports a NaN critic loss, as
+    /// a diverged critic would.
+    pub fn inject_loss_fault(&mut self) {
+        self.poison_next_loss = true;
+    }
+
+    /// The first parameter of any network that is NaN or infinite, as "network tensor[index]".
+    pub fn first_non_finite_parameter(&self) -> Option<String> {
+        [
+            ("actor", self.actor.params()),
+            ("critic", self.critic.params()),
+            ("target critic", self.critic_target.params()),
+            ("log α", &self.log_alpha),
+        ]
+        .into_iter()
+        .find_map(|(net, p)| {
+            p.first_non_finite()
+                .map(|(t, i)| format!("{net} parameter {t}[{i}]"))
+        })
+    }
+}
+
+/// Networks, optimisers, temperature and the update count; buffers are not state.
+impl crate::checkpoint::Persist for Sac {
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        w.scope("actor", |w| self.actor.params().save_state(w));
+        w.scope("critic", |w| self.critic.params().save_state(w));
+        w.scope("critic_target", |w| {
+            self.critic_target.params().save_state(w)
+        });
+        w.scope("log_alpha", |w| self.log_alpha.save_state(w));
+        w.scope("actor_opt", |w| self.actor_opt.save_state(w));
+        w.scope("critic_opt", |w| self.critic_opt.save_state(w));
+        w.scope("alpha_opt", |w| self.alpha_opt.save_state(w));
+        w.u64("updates", self.updates);
+    }
+    fn load_state(
+        &mut self,
+        r: &mut crate::checkpoint::StateReader<'_>,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        r.scope("actor", |r| self.actor.params_mut().load_state(r))?;
+        r.scope("critic", |r| self.critic.params_mut().load_state(r))?;
+        r.scope("critic_target", |r| {
+            self.critic_target.params_mut().load_state(r)
+        })?;
+        r.scope("log_alpha", |r| self.log_alpha.load_state(r))?;
+        r.scope("actor_opt", |r| self.actor_opt.load_state(r))?;
+        r.scope("critic_opt", |r| self.critic_opt.load_state(r))?;
+        r.scope("alpha_opt", |r| self.alpha_opt.load_state(r))?;
+        self.updates = r.u64("updates")?;
+        Ok(())
     }
 }
 

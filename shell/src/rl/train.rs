@@ -18,7 +18,9 @@
 //! threads split output blocks only (no reduction order depends on the schedule), and the
 //! CSV files hold no wall-clock values. Same seed, configuration and machine ⇒ same bytes.
 
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use dembpo_core::random::uniform01;
@@ -27,12 +29,13 @@ use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use thiserror::Error;
 
+use crate::checkpoint::{self, CheckpointError, Persist, StateReader, StateWriter};
 use crate::env::{Env, EnvError, EnvSpec};
 use crate::nn::{Gemm, NnError};
 
 use super::config::{Algo, ConfigError, TrainConfig};
 use super::replay::{Batch, Pool, ReplayBuffer, ReplayError, Transition, TransitionDims};
-use super::run_dir::{Cell, CsvLog, RunDir, RunDirError};
+use super::run_dir::{Cell, CsvLengths, CsvLog, RunDir, RunDirError};
 use super::sac::{ActMode, Sac};
 
 #[derive(Debug, Error)]
@@ -51,6 +54,65 @@ pub enum TrainError {
     /// A dynamics model, stage 2 or a rollout failed (the message says which and why).
     #[error("{0}")]
     Model(String),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// A loss, gradient, parameter, prediction or observation became NaN or infinite. The run
+    /// stops before writing anything from that state; the last checkpoint stays good.
+    #[error(
+        "training stopped{}: {what} is NaN or infinite; {}",
+        step.map_or(String::new(), |s| format!(" at step {s}")),
+        last_checkpoint.as_ref().map_or("no checkpoint had been written yet".to_string(),
+            |p| format!("the last good checkpoint is {}", p.display()))
+    )]
+    NonFinite {
+        what: String,
+        step: Option<u64>,
+        last_checkpoint: Option<PathBuf>,
+    },
+    /// SIGINT or SIGTERM: a checkpoint was written and the run stopped.
+    #[error(
+        "interrupted by {} at step {step}; checkpoint {} written; continue with: dembpo train --resume {}",
+        signal_name(*signal), checkpoint.display(), run.display()
+    )]
+    Interrupted {
+        signal: i32,
+        step: u64,
+        checkpoint: PathBuf,
+        run: PathBuf,
+    },
+}
+
+impl TrainError {
+    /// A [`TrainError::NonFinite`] for `what`; the loop adds the step and the last checkpoint.
+    pub fn non_finite(what: impl Into<String>) -> Self {
+        TrainError::NonFinite {
+            what: what.into(),
+            step: None,
+            last_checkpoint: None,
+        }
+    }
+
+    /// Adds the step and the last checkpoint to errors raised without them.
+    fn at_step(self, at: u64, checkpoint: &Option<PathBuf>) -> Self {
+        match self {
+            TrainError::NonFinite { what, step, .. } => TrainError::NonFinite {
+                what,
+                step: step.or(Some(at)),
+                last_checkpoint: checkpoint.clone(),
+            },
+            TrainError::Model(m) => TrainError::Model(format!("at step {at}: {m}")),
+            e => e,
+        }
+    }
+}
+
+/// `SIGINT`, `SIGTERM` or the number.
+pub fn signal_name(signal: i32) -> String {
+    match signal {
+        2 => "SIGINT".into(),
+        15 => "SIGTERM".into(),
+        s => format!("signal {s}"),
+    }
 }
 
 /// Episode seeds of evaluation: episode `i` of every evaluation resets the evaluation
@@ -133,8 +195,8 @@ impl Metrics {
     }
 }
 
-/// The algorithm-specific part of the loop.
-pub trait Learner {
+/// The algorithm-specific part of the loop. Its [`Persist`] state goes into checkpoints.
+pub trait Learner: Persist {
     /// Columns this learner adds to `progress.csv` (each row holds their means since the
     /// previous row).
     fn metric_names(&self) -> Vec<&'static str>;
@@ -151,6 +213,13 @@ pub trait Learner {
     fn export(&self, spec: &EnvSpec) -> Result<Vec<crate::export::NetworkFile>, TrainError> {
         let _ = spec;
         Ok(Vec::new())
+    }
+    /// Test hook (`DEMBPO_TEST_FAULT=loss:STEP`): make the next update's loss NaN.
+    fn inject_loss_fault(&mut self) {}
+    /// The first parameter of any network that is NaN or infinite, named (checked before every
+    /// checkpoint, so a checkpoint never holds a broken network).
+    fn first_non_finite_parameter(&self) -> Option<String> {
+        None
     }
     /// Runs after env step `step` (1-based) stored its transition in `replay`.
     fn after_step(
@@ -179,6 +248,16 @@ impl RandomLearner {
 pub fn uniform_action_into(rng: &mut Xoshiro256PlusPlus, action: &mut [f32]) {
     for a in action {
         *a = (2.0 * uniform01(rng) - 1.0) as f32;
+    }
+}
+
+impl Persist for RandomLearner {
+    fn save_state(&self, w: &mut StateWriter) {
+        w.rng("rng", &self.rng);
+    }
+    fn load_state(&mut self, r: &mut StateReader<'_>) -> Result<(), CheckpointError> {
+        self.rng = r.rng("rng")?;
+        Ok(())
     }
 }
 
@@ -246,7 +325,27 @@ impl SacLearner {
     }
 }
 
+impl Persist for SacLearner {
+    fn save_state(&self, w: &mut StateWriter) {
+        w.scope("sac", |w| self.sac.save_state(w));
+        w.rng("policy_rng", &self.policy_rng);
+        w.rng("replay_rng", &self.replay_rng);
+    }
+    fn load_state(&mut self, r: &mut StateReader<'_>) -> Result<(), CheckpointError> {
+        r.scope("sac", |r| self.sac.load_state(r))?;
+        self.policy_rng = r.rng("policy_rng")?;
+        self.replay_rng = r.rng("replay_rng")?;
+        Ok(())
+    }
+}
+
 impl Learner for SacLearner {
+    fn inject_loss_fault(&mut self) {
+        self.sac.inject_loss_fault();
+    }
+    fn first_non_finite_parameter(&self) -> Option<String> {
+        self.sac.first_non_finite_parameter()
+    }
     fn export(&self, spec: &EnvSpec) -> Result<Vec<crate::export::NetworkFile>, TrainError> {
         Ok(vec![crate::export::actor_file(&self.sac, spec)?])
     }
@@ -280,6 +379,9 @@ impl Learner for SacLearner {
             let stats = self
                 .sac
                 .update_with_batch(&self.batch, &mut self.policy_rng)?;
+            if let Some(what) = stats.first_non_finite() {
+                return Err(TrainError::non_finite(what));
+            }
             metrics.add_all(&stats.metrics());
         }
         Ok(())
@@ -412,6 +514,8 @@ pub const EPISODE_COLUMNS: [&str; 5] = [
 pub struct Summary {
     /// Env steps taken (fewer than configured when `stop_at_return` ended the run).
     pub steps: u64,
+    /// The first step this invocation took (1, or the resumed checkpoint's step + 1).
+    pub first_step: u64,
     pub episodes: u64,
     /// `(step, mean return)` of every evaluation.
     pub evals: Vec<(u64, f64)>,
@@ -438,6 +542,261 @@ pub fn make_gemm(threads: usize) -> Result<Arc<dyn Gemm<f32>>, TrainError> {
     Ok(crate::nn::gemm::default_f32(threads)?)
 }
 
+/// What steers a run from outside the loop.
+#[derive(Debug, Default)]
+pub struct RunControl {
+    /// Set to a signal number by the CLI's SIGINT/SIGTERM handler: the loop finishes the
+    /// current step, writes a checkpoint and returns [`TrainError::Interrupted`].
+    pub stop: Option<Arc<AtomicUsize>>,
+    /// A verified checkpoint to continue from ([`ResumePoint::read`]).
+    pub resume: Option<ResumePoint>,
+    /// The test-only fault hook ([`Fault::from_env`]).
+    pub fault: Option<Fault>,
+}
+
+/// A checkpoint read back for `--resume`: its file, payload and leading metadata.
+#[derive(Debug)]
+pub struct ResumePoint {
+    pub path: PathBuf,
+    pub payload: Vec<u8>,
+    pub meta: CheckpointMeta,
+}
+
+impl ResumePoint {
+    /// Reads and verifies `path` (magic, version, length, CRC) and its metadata.
+    pub fn read(path: &Path) -> Result<Self, CheckpointError> {
+        let payload = checkpoint::read(path)?;
+        let meta = CheckpointMeta::load(&mut StateReader::new(&payload))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            payload,
+            meta,
+        })
+    }
+}
+
+/// The first records of a checkpoint: enough to rebuild the run before loading its state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckpointMeta {
+    /// The last env step the checkpoint includes.
+    pub step: u64,
+    /// Whether the run had ended (all steps, or `stop_at_return`).
+    pub finished: bool,
+    /// The resolved configuration as the run folder's `config.toml` holds it.
+    pub config: String,
+    /// Byte lengths of the run folder's CSV logs at `step`.
+    pub csv: CsvLengths,
+}
+
+impl CheckpointMeta {
+    fn save(&self, w: &mut StateWriter) {
+        w.scope("meta", |w| {
+            w.u64("step", self.step);
+            w.bool("finished", self.finished);
+            w.bytes("config", self.config.as_bytes());
+            let names: Vec<&str> = self.csv.keys().map(String::as_str).collect();
+            w.bytes("csv_names", names.join("\n").as_bytes());
+            w.u64s(
+                "csv_lengths",
+                &self.csv.values().copied().collect::<Vec<_>>(),
+            );
+        });
+    }
+
+    fn load(r: &mut StateReader<'_>) -> Result<Self, CheckpointError> {
+        r.scope("meta", |r| {
+            let step = r.u64("step")?;
+            let finished = r.bool("finished")?;
+            let text = |name: &str, b: &[u8]| {
+                String::from_utf8(b.to_vec()).map_err(|_| CheckpointError::Invalid {
+                    name: name.into(),
+                    reason: "not UTF-8".into(),
+                })
+            };
+            let config = text("meta/config", r.bytes("config")?)?;
+            let names = text("meta/csv_names", r.bytes("csv_names")?)?;
+            let lengths = r.u64s("csv_lengths")?;
+            let names: Vec<&str> = if names.is_empty() {
+                Vec::new()
+            } else {
+                names.split('\n').collect()
+            };
+            if names.len() != lengths.len() {
+                return Err(CheckpointError::Invalid {
+                    name: "meta/csv_lengths".into(),
+                    reason: format!("{} names, {} lengths", names.len(), lengths.len()),
+                });
+            }
+            let csv = names.into_iter().map(String::from).zip(lengths).collect();
+            Ok(Self {
+                step,
+                finished,
+                config,
+                csv,
+            })
+        })
+    }
+}
+
+/// Test-only fault injection, from `DEMBPO_TEST_FAULT=loss:STEP` (the learner's next update
+/// after env step STEP reports a NaN loss) or `obs:STEP` (the observation of env step STEP
+/// becomes NaN). The tests of issue 9 use it to check the numerical-fault stops.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Fault {
+    pub kind: FaultKind,
+    pub step: u64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FaultKind {
+    Loss,
+    Observation,
+}
+
+impl Fault {
+    /// The variable the hook reads.
+    pub const VAR: &'static str = "DEMBPO_TEST_FAULT";
+
+    /// Parses [`Self::VAR`]; `Ok(None)` when it is unset.
+    pub fn from_env() -> Result<Option<Self>, ConfigError> {
+        match std::env::var(Self::VAR) {
+            Ok(v) => Self::parse(&v).map(Some),
+            Err(_) => Ok(None),
+        }
+    }
+
+    pub fn parse(s: &str) -> Result<Self, ConfigError> {
+        let bad = || {
+            ConfigError::Invalid(format!(
+                "{}='{s}': expected loss:STEP or obs:STEP",
+                Self::VAR
+            ))
+        };
+        let (kind, step) = s.split_once(':').ok_or_else(bad)?;
+        let kind = match kind {
+            "loss" => FaultKind::Loss,
+            "obs" => FaultKind::Observation,
+            _ => return Err(bad()),
+        };
+        let step = step.parse().map_err(|_| bad())?;
+        Ok(Self { kind, step })
+    }
+
+    fn hits(this: Option<Self>, kind: FaultKind, step: u64) -> bool {
+        this.is_some_and(|f| f.kind == kind && f.step == step)
+    }
+}
+
+impl Persist for Metrics {
+    fn save_state(&self, w: &mut StateWriter) {
+        w.f64s("sums", &self.sums);
+        w.u64s("counts", &self.counts);
+    }
+    fn load_state(&mut self, r: &mut StateReader<'_>) -> Result<(), CheckpointError> {
+        r.f64s_into("sums", &mut self.sums)?;
+        let counts = r.u64s("counts")?;
+        if counts.len() != self.counts.len() {
+            return Err(CheckpointError::Length {
+                name: "loop/metrics/counts".into(),
+                expected: self.counts.len(),
+                got: counts.len(),
+            });
+        }
+        self.counts = counts;
+        Ok(())
+    }
+}
+
+/// The loop's own state between two steps.
+struct LoopState {
+    /// Env steps done.
+    step: u64,
+    episode: u64,
+    ep_return: f64,
+    ep_len: u64,
+    /// The observation the next step acts on.
+    obs: Vec<f64>,
+    explore_rng: Xoshiro256PlusPlus,
+    evals: Vec<(u64, f64)>,
+}
+
+impl Persist for LoopState {
+    fn save_state(&self, w: &mut StateWriter) {
+        w.u64("step", self.step);
+        w.u64("episode", self.episode);
+        w.f64("episode_return", self.ep_return);
+        w.u64("episode_length", self.ep_len);
+        w.f64s("obs", &self.obs);
+        w.rng("explore_rng", &self.explore_rng);
+        let steps: Vec<u64> = self.evals.iter().map(|e| e.0).collect();
+        let means: Vec<f64> = self.evals.iter().map(|e| e.1).collect();
+        w.u64s("eval_steps", &steps);
+        w.f64s("eval_means", &means);
+    }
+    fn load_state(&mut self, r: &mut StateReader<'_>) -> Result<(), CheckpointError> {
+        self.step = r.u64("step")?;
+        self.episode = r.u64("episode")?;
+        self.ep_return = r.f64("episode_return")?;
+        self.ep_len = r.u64("episode_length")?;
+        r.f64s_into("obs", &mut self.obs)?;
+        self.explore_rng = r.rng("explore_rng")?;
+        let steps = r.u64s("eval_steps")?;
+        let means = r.f64s("eval_means")?;
+        if steps.len() != means.len() {
+            return Err(CheckpointError::Invalid {
+                name: "loop/eval_means".into(),
+                reason: format!("{} steps, {} means", steps.len(), means.len()),
+            });
+        }
+        self.evals = steps.into_iter().zip(means).collect();
+        Ok(())
+    }
+}
+
+/// Everything the loop owns, borrowed for one checkpoint.
+struct Parts<'a> {
+    state: &'a LoopState,
+    metrics: &'a Metrics,
+    env: &'a dyn Env,
+    replay: &'a ReplayBuffer,
+    learner: &'a dyn Learner,
+}
+
+/// Writes the checkpoint of `parts.state.step` into the run folder; refuses to when a parameter
+/// is no longer finite (the previous checkpoint then stays the newest good one).
+fn write_checkpoint(
+    run: &RunDir,
+    config_text: &str,
+    parts: &Parts<'_>,
+    finished: bool,
+) -> Result<PathBuf, TrainError> {
+    if let Some(what) = parts.learner.first_non_finite_parameter() {
+        return Err(TrainError::non_finite(what));
+    }
+    let meta = CheckpointMeta {
+        step: parts.state.step,
+        finished,
+        config: config_text.to_string(),
+        csv: run.csv_lengths(),
+    };
+    let mut w = StateWriter::new();
+    meta.save(&mut w);
+    w.scope("loop", |w| {
+        parts.state.save_state(w);
+        w.scope("metrics", |w| parts.metrics.save_state(w));
+        w.scope("env", |w| parts.env.save_state(w));
+        w.scope("real", |w| parts.replay.real().save_state(w));
+        w.scope("model", |w| parts.replay.model().save_state(w));
+    });
+    w.scope("learner", |w| parts.learner.save_state(w));
+    let dir = run.path().join(checkpoint::DIR);
+    Ok(checkpoint::write(
+        &dir,
+        parts.state.step,
+        &w.into_payload(),
+    )?)
+}
+
 /// Trains `config` on `env` (made from `config.env`) into `run` (which already holds
 /// `config.toml`), with `bar` showing progress: builds the learner and runs the loop.
 pub fn train(
@@ -445,11 +804,12 @@ pub fn train(
     run: &RunDir,
     bar: &ProgressBar,
     env: &mut dyn Env,
+    control: &RunControl,
 ) -> Result<Summary, TrainError> {
     let gemm = make_gemm(config.threads)?;
     let spec = env.spec().clone();
     let mut learner = make_learner(config, &spec, env.termination(), gemm, run)?;
-    train_with_learner(config, run, bar, env, learner.as_mut())
+    train_with_learner(config, run, bar, env, learner.as_mut(), control)
 }
 
 /// The loop itself, over a given environment and learner (the model-based loop calls this with
@@ -460,8 +820,10 @@ pub fn train_with_learner(
     bar: &ProgressBar,
     env: &mut dyn Env,
     learner: &mut dyn Learner,
+    control: &RunControl,
 ) -> Result<Summary, TrainError> {
     let spec = env.spec().clone();
+    let config_text = toml::to_string(config).map_err(|e| RunDirError::Config(e.to_string()))?;
     let mut eval_env = make_config_env(config)?;
     let dims = TransitionDims {
         obs: spec.obs_dim,
@@ -483,28 +845,74 @@ pub fn train_with_learner(
     let mut eval_log: CsvLog = run.csv("eval.csv", &EVAL_COLUMNS)?;
     let mut cells: Vec<Cell> = Vec::with_capacity(columns.len());
 
-    let mut explore_rng = rng_stream(config.seed, Stream::Explore);
-    let (mut obs, mut next_obs) = (vec![0.0; spec.obs_dim], vec![0.0; spec.obs_dim]);
+    let mut st = LoopState {
+        step: 0,
+        episode: 0,
+        ep_return: 0.0,
+        ep_len: 0,
+        obs: vec![0.0; spec.obs_dim],
+        explore_rng: rng_stream(config.seed, Stream::Explore),
+        evals: Vec::new(),
+    };
+    let mut next_obs = vec![0.0; spec.obs_dim];
     let (mut obs32, mut next_obs32) = (vec![0.0f32; spec.obs_dim], vec![0.0f32; spec.obs_dim]);
     let (mut action, mut env_action) = (vec![0.0f32; spec.act_dim], vec![0.0; spec.act_dim]);
-    env.reset_into(Some(config.seed), &mut obs)?;
-    to_f32_into(&obs, &mut obs32);
+    env.reset_into(Some(config.seed), &mut st.obs)?;
+    let mut last_checkpoint = None;
+    if let Some(resume) = &control.resume {
+        // Everything as it was after step `meta.step`, in the order it was written.
+        let mut r = StateReader::new(&resume.payload);
+        CheckpointMeta::load(&mut r)?;
+        r.scope("loop", |r| {
+            st.load_state(r)?;
+            r.scope("metrics", |r| metrics.load_state(r))?;
+            r.scope("env", |r| env.load_state(r))?;
+            r.scope("real", |r| replay.real_mut().load_state(r))?;
+            r.scope("model", |r| replay.model_mut().load_state(r))
+        })?;
+        r.scope("learner", |r| learner.load_state(r))?;
+        r.finish()?;
+        last_checkpoint = Some(resume.path.clone());
+    }
+    to_f32_into(&st.obs, &mut obs32);
+    let first_step = st.step + 1;
 
-    let (mut episode, mut ep_return, mut ep_len) = (0u64, 0.0f64, 0u64);
-    let mut evals = Vec::new();
     let start = Instant::now();
     bar.set_length(config.steps);
-    let mut steps_done = config.steps;
-    for step in 1..=config.steps {
+    bar.set_position(st.step);
+    let stop_signal = || {
+        control
+            .stop
+            .as_ref()
+            .map_or(0, |s| s.load(Ordering::SeqCst))
+    };
+    for step in first_step..=config.steps {
         // 1. random actions first, then the learner's (both normalised to [−1, 1])
         if step <= config.train.init_steps {
-            uniform_action_into(&mut explore_rng, &mut action);
+            uniform_action_into(&mut st.explore_rng, &mut action);
         } else {
             learner.explore_into(&obs32, &mut action)?;
         }
         // 2. NOTE: the learning stack acts in [−1, 1]; the environment wants its own bounds
         rescale_action_into(&spec, &action, &mut env_action);
         let info = env.step_into(&env_action, &mut next_obs)?;
+        if Fault::hits(control.fault, FaultKind::Observation, step) {
+            next_obs[0] = f64::NAN;
+        }
+        // NOTE: a NaN from the simulator must stop the run before it reaches the buffer.
+        if let Some(i) = next_obs.iter().position(|v| !v.is_finite()) {
+            return Err(TrainError::non_finite(format!(
+                "observation element {i} from {}",
+                spec.id
+            ))
+            .at_step(step, &last_checkpoint));
+        }
+        if !info.reward.is_finite() {
+            return Err(
+                TrainError::non_finite(format!("the reward from {}", spec.id))
+                    .at_step(step, &last_checkpoint),
+            );
+        }
         to_f32_into(&next_obs, &mut next_obs32);
         // 3. NOTE: store the true final next_obs, and `terminated` only: a time-limit
         // truncation is not a terminal state, so its target still bootstraps from s'.
@@ -515,31 +923,37 @@ pub fn train_with_learner(
             next_obs: &next_obs32,
             terminated: info.terminated,
         })?;
-        ep_return += info.reward;
-        ep_len += 1;
+        st.ep_return += info.reward;
+        st.ep_len += 1;
         // 4. NOTE: on episode end reset; the reset observation is the next step's obs.
         if info.terminated || info.truncated {
             cells.clear();
             cells.extend([
                 Cell::Int(step),
-                Cell::Int(episode),
-                Cell::Float(ep_return),
-                Cell::Int(ep_len),
+                Cell::Int(st.episode),
+                Cell::Float(st.ep_return),
+                Cell::Int(st.ep_len),
                 Cell::from(info.terminated),
             ]);
             metrics.drain_means_into(&mut cells);
             progress.write_row(&cells)?;
-            episode += 1;
-            ep_return = 0.0;
-            ep_len = 0;
-            env.reset_into(None, &mut obs)?;
-            to_f32_into(&obs, &mut obs32);
+            st.episode += 1;
+            st.ep_return = 0.0;
+            st.ep_len = 0;
+            env.reset_into(None, &mut st.obs)?;
+            to_f32_into(&st.obs, &mut obs32);
         } else {
-            std::mem::swap(&mut obs, &mut next_obs);
+            std::mem::swap(&mut st.obs, &mut next_obs);
             std::mem::swap(&mut obs32, &mut next_obs32);
         }
         // 5. the learner's updates, then evaluation
-        learner.after_step(step, &mut replay, &mut metrics)?;
+        if Fault::hits(control.fault, FaultKind::Loss, step) {
+            learner.inject_loss_fault();
+        }
+        learner
+            .after_step(step, &mut replay, &mut metrics)
+            .map_err(|e| e.at_step(step, &last_checkpoint))?;
+        st.step = step;
         if step.is_multiple_of(config.train.eval_interval) || step == config.steps {
             let e = evaluate(
                 eval_env.as_mut(),
@@ -555,15 +969,38 @@ pub fn train_with_learner(
                 Cell::Float(e.max),
                 Cell::Float(e.mean_length),
             ])?;
-            evals.push((step, e.mean));
+            st.evals.push((step, e.mean));
             bar.set_message(format!("eval {:.1} @ {step}", e.mean));
             if config
                 .train
                 .stop_at_return
                 .is_some_and(|target| e.mean >= target)
             {
-                steps_done = step;
                 break;
+            }
+        }
+        // 6. Checkpoints: every checkpoint_interval steps, and when a signal asks to stop.
+        let signal = stop_signal();
+        let interval = config.train.checkpoint_interval;
+        if step < config.steps && (signal != 0 || (interval > 0 && step.is_multiple_of(interval))) {
+            let parts = Parts {
+                state: &st,
+                metrics: &metrics,
+                env: &*env,
+                replay: &replay,
+                learner: &*learner,
+            };
+            let path = write_checkpoint(run, &config_text, &parts, false)
+                .map_err(|e| e.at_step(step, &last_checkpoint))?;
+            last_checkpoint = Some(path.clone());
+            if signal != 0 {
+                bar.abandon();
+                return Err(TrainError::Interrupted {
+                    signal: i32::try_from(signal).unwrap_or(0),
+                    step,
+                    checkpoint: path,
+                    run: run.path().to_path_buf(),
+                });
             }
         }
         if step.is_multiple_of(64) || step == config.steps {
@@ -571,6 +1008,18 @@ pub fn train_with_learner(
         }
     }
     bar.finish_and_clear();
+    // The final checkpoint: a finished run can be inspected, and `--resume` says it is done.
+    if st.step >= first_step {
+        let parts = Parts {
+            state: &st,
+            metrics: &metrics,
+            env: &*env,
+            replay: &replay,
+            learner: &*learner,
+        };
+        write_checkpoint(run, &config_text, &parts, true)
+            .map_err(|e| e.at_step(st.step, &last_checkpoint))?;
+    }
     // The trained networks, in the core's format and as safetensors.
     let nets = learner.export(&spec)?;
     if !nets.is_empty() {
@@ -587,9 +1036,10 @@ pub fn train_with_learner(
         })?;
     }
     Ok(Summary {
-        steps: steps_done,
-        episodes: episode,
-        evals,
+        steps: st.step,
+        first_step,
+        episodes: st.episode,
+        evals: st.evals,
         seconds: start.elapsed().as_secs_f64(),
         replay_bytes,
     })
