@@ -127,6 +127,14 @@ fn interrupted_experiment_resumes_and_plots() {
         stdout.contains(&format!("({} already done)", first_done.len())),
         "{stdout}"
     );
+    // The run Ctrl-C stopped wrote a checkpoint and continues from it (unless the signal came
+    // before its handlers were installed: then it starts again).
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("resuming interrupted run")
+            || stderr.contains("restarting interrupted run"),
+        "{stderr}"
+    );
     assert_eq!(complete(&out).len(), 4);
     for (d, before) in first_done.iter().zip(&finished_before) {
         assert_eq!(

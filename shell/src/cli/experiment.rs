@@ -1,7 +1,8 @@
 //! `dembpo experiment compare|ablation|weighting`: the paper's three studies as many training
 //! runs, each its own process and run folder `<out>/<variant>/seed<k>/`, at most `--jobs` at
 //! once. A run that finished is marked with `.complete`; running the same command again skips
-//! those and starts the interrupted or missing ones afresh, so an interrupted experiment picks up
+//! those, resumes interrupted ones from their newest checkpoint (a run stopped by Ctrl-C writes
+//! one) and starts missing ones, so an interrupted experiment picks up
 //! where it stopped. At the end the learning curves and the results table are written into
 //! `<out>/` (as `dembpo plot <out>` would).
 
@@ -109,6 +110,8 @@ struct Job {
     seed: u64,
     dir: PathBuf,
     args: Vec<String>,
+    /// Continues an interrupted run from its checkpoint.
+    resume: bool,
 }
 
 struct Running {
@@ -165,7 +168,8 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     };
     check_or_write_plan(&out, &plan)?;
 
-    // Every run of the plan; finished ones are skipped, interrupted ones start afresh.
+    // Every run of the plan; finished ones are skipped, interrupted ones resume from their
+    // newest checkpoint (or start afresh when they had written none).
     let mut queue = VecDeque::new();
     let mut skipped = 0;
     for v in &variants {
@@ -173,6 +177,27 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             let dir = out.join(v.label).join(format!("seed{seed}"));
             if dir.join(COMPLETE).is_file() {
                 skipped += 1;
+                continue;
+            }
+            let checkpoints =
+                dembpo::checkpoint::list(&dir.join(dembpo::checkpoint::DIR)).unwrap_or_default();
+            if let Some((step, _)) = checkpoints.last() {
+                eprintln!(
+                    "resuming interrupted run {} from its checkpoint at step {step}",
+                    dir.display()
+                );
+                queue.push_back(Job {
+                    label: v.label,
+                    seed,
+                    args: vec![
+                        "train".into(),
+                        "--resume".into(),
+                        dir.display().to_string(),
+                        "--quiet".into(),
+                    ],
+                    dir,
+                    resume: true,
+                });
                 continue;
             }
             if dir.exists() {
@@ -203,6 +228,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
                 seed,
                 dir,
                 args: a,
+                resume: false,
             });
         }
     }
@@ -227,8 +253,14 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         while running.len() < jobs {
             let Some(job) = queue.pop_front() else { break };
             std::fs::create_dir_all(job.dir.parent().expect("run dirs have a parent"))?;
-            let log =
-                std::fs::File::create(log_path(&job.dir)).context("cannot create the run's log")?;
+            // a resumed run appends to its log
+            let log = std::fs::OpenOptions::new()
+                .create(true)
+                .write(true)
+                .append(job.resume)
+                .truncate(!job.resume)
+                .open(log_path(&job.dir))
+                .context("cannot create the run's log")?;
             let child = Command::new(&exe)
                 .args(&job.args)
                 .stdout(Stdio::from(log.try_clone()?))

@@ -32,10 +32,10 @@ pub struct TrainArgs {
     #[arg(long)]
     pub env: Option<String>,
     /// Environment steps (default 100000).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = at_least_one)]
     pub steps: Option<u64>,
     /// Seed of every random stream of the run (default 0).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = whole_number)]
     pub seed: Option<u64>,
     /// λ schedule of stage 2 (model-based algorithms): decay, constant:C, inverted or none.
     #[arg(long)]
@@ -66,6 +66,19 @@ pub struct TrainArgs {
     /// With --resume: the checkpoint to continue from (default: the newest in DIR/checkpoints).
     #[arg(long, value_name = "FILE", requires = "resume")]
     pub checkpoint: Option<PathBuf>,
+}
+
+fn whole_number(s: &str) -> Result<u64, String> {
+    s.parse()
+        .map_err(|_| format!("expected a whole number ≥ 0, got '{s}'"))
+}
+
+fn at_least_one(s: &str) -> Result<u64, String> {
+    match s.parse::<i128>() {
+        Ok(v) if v >= 1 => u64::try_from(v).map_err(|_| format!("{s} is too large")),
+        Ok(_) => Err(format!("must be at least 1, got {s}")),
+        Err(_) => Err(format!("expected a whole number ≥ 1, got '{s}'")),
+    }
 }
 
 fn config_error(e: ConfigError) -> anyhow::Error {
@@ -142,6 +155,13 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let spec = env.spec().clone();
     config.resolve_for_env(spec.act_dim);
     config.validate().map_err(config_error)?;
+    if config.algo.is_model_based() {
+        // before the run folder exists: a refused run leaves nothing behind
+        config
+            .model_based
+            .check_pool_fits(&spec)
+            .map_err(config_error)?;
+    }
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(format!(
             "{}-{}-s{}",

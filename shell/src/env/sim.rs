@@ -201,3 +201,24 @@ impl Sim {
         self.data.rne_post_constraint();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The loaded library passes the check, and a mismatch would say what to do. (A test cannot
+    /// load a second libmujoco into the process, so the refusal is checked through its message.)
+    #[test]
+    fn the_version_check_passes_here_and_explains_a_mismatch() {
+        check_mujoco_version().unwrap();
+        let e = SimError::Version {
+            found: 3_016_000,
+            expected: mjVERSION_HEADER,
+        };
+        assert_eq!(
+            e.to_string(),
+            "linked libmujoco reports version 3016000, dembpo needs 3017000 (3.17.0): re-run \
+             scripts/setup-mujoco.sh and rebuild"
+        );
+    }
+}

@@ -274,12 +274,61 @@ pub fn resolve(file: Option<&str>, sets: &[String]) -> Result<TrainConfig, Confi
     for set in sets {
         apply_set(&mut table, set)?;
     }
-    let mut config: TrainConfig = toml::Value::Table(table)
-        .try_into()
-        .map_err(|e: toml::de::Error| ConfigError::Parse(e.message().to_string()))?;
+    let mut config: TrainConfig =
+        toml::Value::Table(table.clone())
+            .try_into()
+            .map_err(|e: toml::de::Error| {
+                ConfigError::Parse(
+                    explain_unknown_field(e.message(), &table)
+                        .unwrap_or_else(|| e.message().to_string()),
+                )
+            })?;
     config.dembpo_version = env!("CARGO_PKG_VERSION").to_string();
     config.validate()?;
     Ok(config)
+}
+
+/// serde's "unknown field `x`, expected one of `a`, `b`" as the dotted key the user wrote, the
+/// nearest valid key and the valid keys of that table.
+fn explain_unknown_field(message: &str, table: &toml::Table) -> Option<String> {
+    let rest = message.strip_prefix("unknown field `")?;
+    let (name, rest) = rest.split_once('`')?;
+    let expected: Vec<&str> = rest.split('`').skip(1).step_by(2).collect();
+    fn path_of(table: &toml::Table, name: &str, prefix: &mut Vec<String>) -> bool {
+        if table.contains_key(name) {
+            return true;
+        }
+        for (k, v) in table {
+            if let toml::Value::Table(t) = v {
+                prefix.push(k.clone());
+                if path_of(t, name, prefix) {
+                    return true;
+                }
+                prefix.pop();
+            }
+        }
+        false
+    }
+    let mut parents = Vec::new();
+    path_of(table, name, &mut parents);
+    let dotted = |key: &str| {
+        let mut p = parents.clone();
+        p.push(key.to_string());
+        p.join(".")
+    };
+    let suggestion = crate::util::suggest(name, &expected)
+        .map(|s| format!(" (did you mean '{}'?)", dotted(s)))
+        .unwrap_or_default();
+    let scope = if parents.is_empty() {
+        "at the top level".to_string()
+    } else {
+        format!("in [{}]", parents.join("."))
+    };
+    Some(format!(
+        "unknown setting '{}'{suggestion}; valid {scope}: {}",
+        dotted(name),
+        expected.join(", ")
+    ))
 }
 
 #[derive(Serialize)]
@@ -471,8 +520,18 @@ mod tests {
             let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
             resolve(None, &sets).unwrap_err()
         };
+        assert_eq!(
+            err(&["train.init_step=3"]).to_string(),
+            "unknown setting 'train.init_step' (did you mean 'train.init_steps'?); valid in \
+             [train]: init_steps, updates_per_step, eval_interval, eval_episodes, buffer_size, \
+             stop_at_return, checkpoint_interval"
+        );
+        let top = err(&["sed=3"]).to_string();
         assert!(
-            matches!(err(&["train.init_step=3"]), ConfigError::Parse(m) if m.contains("init_step"))
+            top.starts_with(
+                "unknown setting 'sed' (did you mean 'seed'?); valid at the top level: algo, env,"
+            ),
+            "{top}"
         );
         assert!(matches!(err(&["nokey"]), ConfigError::SetSyntax(_)));
         assert!(matches!(err(&["steps.x=1"]), ConfigError::SetPath { .. }));

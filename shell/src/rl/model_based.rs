@@ -241,6 +241,28 @@ impl ModelBasedConfig {
         })
     }
 
+    /// Refuses a model pool larger than `max_pool_bytes` for `spec`'s dimensions (checked before
+    /// a run folder is created, so a refused run leaves nothing behind).
+    pub fn check_pool_fits(&self, spec: &EnvSpec) -> Result<(), ConfigError> {
+        let capacity = self.pool_capacity()?;
+        let dims = TransitionDims {
+            obs: spec.obs_dim,
+            act: spec.act_dim,
+        };
+        let bytes = Pool::bytes_for(dims, capacity) as u64;
+        if bytes > self.max_pool_bytes {
+            return Err(ConfigError::Invalid(format!(
+                "the model pool would need {:.1} GiB ({capacity} transitions of {} floats), more than \
+                 model_based.max_pool_bytes = {:.1} GiB; lower model_based.rollout_batch or the horizon, or use \
+                 the truncated observations of the MBPO presets",
+                bytes as f64 / (1u64 << 30) as f64,
+                2 * spec.obs_dim + spec.act_dim + 2,
+                self.max_pool_bytes as f64 / (1u64 << 30) as f64
+            )));
+        }
+        Ok(())
+    }
+
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |m: String| Err(ConfigError::Invalid(m));
         self.horizon_schedule()?;
@@ -497,23 +519,13 @@ impl ModelBasedLearner {
         run: &RunDir,
     ) -> Result<Self, TrainError> {
         cfg.validate()?;
+        cfg.check_pool_fits(spec)?;
         let horizon = cfg.horizon_schedule()?;
         let pool_capacity = cfg.pool_capacity()?;
         let dims = TransitionDims {
             obs: spec.obs_dim,
             act: spec.act_dim,
         };
-        let bytes = Pool::bytes_for(dims, pool_capacity) as u64;
-        if bytes > cfg.max_pool_bytes {
-            return Err(TrainError::Config(ConfigError::Invalid(format!(
-                "the model pool would need {:.1} GiB ({pool_capacity} transitions of {} floats), more than \
-                 model_based.max_pool_bytes = {:.1} GiB; lower model_based.rollout_batch or the horizon, or use \
-                 the truncated observations of the MBPO presets",
-                bytes as f64 / (1u64 << 30) as f64,
-                2 * spec.obs_dim + spec.act_dim + 2,
-                cfg.max_pool_bytes as f64 / (1u64 << 30) as f64
-            ))));
-        }
         let mut init_rng = rng_stream(seed, Stream::Init);
         let sac = Sac::new(
             spec.obs_dim,
