@@ -39,6 +39,13 @@ pub enum RolloutModelError {
     Nn(#[from] NnError),
     #[error("W2 disagreement: {0}")]
     W2(String),
+    /// A model predicted NaN or infinity: the run must stop rather than fill the pool with it.
+    #[error("the {direction:?} dynamics model predicted a non-finite {what} (element {index})")]
+    NonFinite {
+        direction: Direction,
+        what: &'static str,
+        index: usize,
+    },
 }
 
 /// Chooses actions for a batch of states (normalised actions in [−1, 1]).
@@ -68,20 +75,14 @@ pub struct RolloutScratch {
     /// The ensemble's inference buffers and the rows per member they were sized for.
     predict: Option<(usize, EnsemblePredictWorkspace<f32>)>,
     /// Predicted values outside the model's sane range, clipped to it, since the last
-    /// [`Self::take_fault_counts`].
+    /// [`Self::take_clipped`].
     clipped: u64,
-    /// Non-finite predicted values, replaced by the mean target (the data's mean delta or
-    /// reward), since the last [`Self::take_fault_counts`].
-    non_finite: u64,
 }
 
 impl RolloutScratch {
-    /// `(clipped, non-finite)` predicted values since the last call, and resets both.
-    pub fn take_fault_counts(&mut self) -> (u64, u64) {
-        let out = (self.clipped, self.non_finite);
-        self.clipped = 0;
-        self.non_finite = 0;
-        out
+    /// Predicted values clipped since the last call, and resets the count.
+    pub fn take_clipped(&mut self) -> u64 {
+        std::mem::take(&mut self.clipped)
     }
 }
 
@@ -241,9 +242,9 @@ fn step_chunk(
     )?;
 
     // Sample the chosen member's Gaussian, de-standardise, and add the delta to the known state.
-    // NOTE: a prediction that is not finite, or outside the model's sane range, must not reach
-    // the pool: non-finite deltas become the data's mean delta, values out of range are
-    // clipped, and both are counted (model.csv `rollout/non_finite`, `rollout/clipped`).
+    // NOTE: a prediction that is not finite stops the run (a broken model must not fill the
+    // pool); one outside the model's sane range is clipped to it and counted (model.csv
+    // `rollout/clipped`).
     let noise = grow(&mut sc.noise, n * d);
     fill_standard_normal(rng, noise);
     let (t_mu, t_sd) = (model.target_norm().mean(), model.target_norm().std());
@@ -254,13 +255,16 @@ fn step_chunk(
         let base = (m * rows_per_member + r) * d;
         for k in 0..d {
             let z = mean[base + k] + std_from_logvar(logvar[base + k]) * noise[i * d + k];
-            let mut delta = z * t_sd[k] + t_mu[k];
+            let delta = z * t_sd[k] + t_mu[k];
             let known = if k < s { states[i * s + k] } else { 0.0 };
-            if !(known + delta).is_finite() {
-                sc.non_finite += 1;
-                delta = t_mu[k];
-            }
             let mut v = known + delta;
+            if !v.is_finite() {
+                return Err(RolloutModelError::NonFinite {
+                    direction: model.config().direction,
+                    what: if k < s { "state" } else { "reward" },
+                    index: k,
+                });
+            }
             if v < low[k] || v > high[k] {
                 sc.clipped += 1;
                 v = v.clamp(low[k], high[k]);
@@ -432,6 +436,79 @@ mod tests {
             x.extend(next);
         }
         (o, a, r, x)
+    }
+
+    #[test]
+    fn predictions_out_of_range_are_clipped_and_non_finite_ones_stop_the_round() {
+        let (o, a, r, x) = drifting(3000, 2);
+        let data = Transitions {
+            obs: &o,
+            actions: &a,
+            rewards: &r,
+            next_obs: &x,
+            obs_dim: 4,
+            act_dim: 1,
+        };
+        let mut fwd = DynamicsModel::new(small(Direction::Forward), 4, 1, gemm(), 3).unwrap();
+        fwd.train(&data).unwrap();
+        let (low, high) = (fwd.sane_range().0.to_vec(), fwd.sane_range().1.to_vec());
+        // start states far outside anything the model saw: their successors leave the range
+        let starts: Vec<f32> = (0..64).flat_map(|_| [1e4f32, -1e4, 0.0, 0.0]).collect();
+        let round = |model: &DynamicsModel, scratch: &mut RolloutScratch, seen: &mut Vec<f32>| {
+            let mut policy = Uniform(1);
+            let mut m = GemmRolloutModel {
+                forward: model,
+                backward: None,
+                policy: &mut policy,
+                reverse_policy: None,
+                scratch,
+            };
+            let mut sink = |t: &Transition<'_>| {
+                seen.extend_from_slice(t.next_state);
+                seen.push(t.reward);
+            };
+            rollout_round(
+                RolloutMode::Forward { horizon: 1 },
+                &mut m,
+                Termination::Never,
+                &starts,
+                &[],
+                &mut Xoshiro256PlusPlus::seed_from_u64(1),
+                &mut RoundBuffers::default(),
+                &mut sink,
+            )
+        };
+        let mut scratch = RolloutScratch::default();
+        let mut seen = Vec::new();
+        round(&fwd, &mut scratch, &mut seen).unwrap();
+        assert!(
+            scratch.take_clipped() >= 128,
+            "both far-out dimensions of 64 rows"
+        );
+        assert_eq!(scratch.take_clipped(), 0, "the count resets");
+        for row in seen.chunks_exact(5) {
+            for (k, v) in row.iter().enumerate() {
+                assert!(
+                    low[k] <= *v && *v <= high[k],
+                    "{v} outside [{}, {}]",
+                    low[k],
+                    high[k]
+                );
+            }
+        }
+        // a model whose weights went NaN: the round fails and names it
+        fwd.ensemble_mut().params_mut().values_mut().fill(f32::NAN);
+        let err = round(&fwd, &mut scratch, &mut Vec::new()).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                dembpo_core::rollout::RolloutError::Model(RolloutModelError::NonFinite {
+                    direction: Direction::Forward,
+                    ..
+                })
+            ),
+            "{err:?}"
+        );
     }
 
     #[test]

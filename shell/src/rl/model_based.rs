@@ -344,7 +344,7 @@ pub fn variant_defaults(algo: &str) -> Option<(RolloutKind, LambdaSchedule, Bias
 const REVERSE_NLL: &str = "model/reverse_nll";
 
 /// `model.csv`: one row per model round.
-pub const MODEL_COLUMNS: [&str; 35] = [
+pub const MODEL_COLUMNS: [&str; 34] = [
     "round",
     "step",
     "epoch",
@@ -379,7 +379,6 @@ pub const MODEL_COLUMNS: [&str; 35] = [
     "rollout/pool_size",
     "rollout/pool_backward_fraction",
     "rollout/clipped",
-    "rollout/non_finite",
 ];
 
 /// `timing.csv`: wall-clock seconds per phase since the previous round.
@@ -923,7 +922,19 @@ impl ModelBasedLearner {
             &mut self.round_buffers,
             &mut sink,
         )
-        .map_err(|e| TrainError::Model(format!("rollout: {e}")))?;
+        .map_err(|e| match e {
+            dembpo_core::rollout::RolloutError::Model(
+                crate::model::rollout::RolloutModelError::NonFinite {
+                    direction,
+                    what,
+                    index,
+                },
+            ) => TrainError::non_finite(format!(
+                "a rollout prediction of the {} dynamics model ({what} element {index})",
+                format!("{direction:?}").to_lowercase()
+            )),
+            e => TrainError::Model(format!("rollout: {e}")),
+        })?;
         if let Some(e) = push_error {
             return Err(e.into());
         }
@@ -949,7 +960,7 @@ impl ModelBasedLearner {
         };
         let (fwd_len, fwd_err) = per_dir(Direction::Forward);
         let (bwd_len, bwd_err) = per_dir(Direction::Backward);
-        let (clipped, non_finite) = self.scratch.take_fault_counts();
+        let clipped = self.scratch.take_clipped();
         let t2 = Instant::now();
         self.timing.rollout += (t2 - t1).as_secs_f64();
 
@@ -1000,7 +1011,6 @@ impl ModelBasedLearner {
             Cell::Int(replay.model().len() as u64),
             Cell::Float(self.pool_dirs.backward_fraction()),
             Cell::Int(clipped),
-            Cell::Int(non_finite),
         ];
         self.model_log.write_row(&row)?;
         let since = self
