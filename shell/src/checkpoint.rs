@@ -281,7 +281,8 @@ impl<'a> StateReader<'a> {
     }
 
     pub fn u64(&mut self, name: &str) -> Result<u64, CheckpointError> {
-        self.expect(name, Kind::U64)?;
+        let n = self.expect(name, Kind::U64)?;
+        self.check_len(name, 1, n)?;
         Ok(u64::from_le_bytes(
             self.take(8, name)?.try_into().expect("8 bytes"),
         ))
@@ -304,7 +305,8 @@ impl<'a> StateReader<'a> {
         }
     }
     pub fn f64(&mut self, name: &str) -> Result<f64, CheckpointError> {
-        self.expect(name, Kind::F64)?;
+        let n = self.expect(name, Kind::F64)?;
+        self.check_len(name, 1, n)?;
         Ok(f64::from_le_bytes(
             self.take(8, name)?.try_into().expect("8 bytes"),
         ))
@@ -649,6 +651,42 @@ mod tests {
             decode(path, b"PK\x03\x04 not a checkpoint"),
             Err(CheckpointError::NotACheckpoint(_))
         ));
+    }
+
+    /// Reads `payload()`'s records; any error is fine, a panic is not.
+    fn read_all(p: &[u8]) -> Result<(), CheckpointError> {
+        let mut r = StateReader::new(p);
+        r.u64("step")?;
+        let mut actor = [0.0f32; 3];
+        r.scope("sac", |r| {
+            r.f32s_into("actor", &mut actor)?;
+            r.f64("alpha").map(|_| ())
+        })?;
+        r.bool("done")?;
+        r.bytes("text")?;
+        r.rng("rng")?;
+        r.finish()
+    }
+
+    /// Damage inside a payload whose checksum was recomputed (what the CRC cannot catch): every
+    /// single-byte change and every truncation is an error or a clean read, never a panic or
+    /// an allocation sized by a corrupt count.
+    #[test]
+    fn damaged_payloads_fail_cleanly() {
+        let p = payload();
+        for i in 0..p.len() {
+            for flip in [0x01u8, 0x80, 0xff] {
+                let mut bad = p.clone();
+                bad[i] ^= flip;
+                let _ = read_all(&bad);
+            }
+            let _ = read_all(&p[..i]);
+        }
+        let mut huge = p.clone();
+        // the first record's count field: claim 2^60 values
+        huge[2 + 4 + 1..2 + 4 + 1 + 8].copy_from_slice(&(1u64 << 60).to_le_bytes());
+        assert!(read_all(&huge).is_err());
+        read_all(&p).unwrap();
     }
 
     #[test]
