@@ -1,99 +1,127 @@
 //! Dense-layer kernel over weights stored as little-endian f32 bytes (any alignment).
 //!
-//! `y[o] = act(b[o] + Σ_i W[o][i] · x[i])` with W row-major `[out][in]`. The dot product runs
-//! over contiguous 32-byte chunks (8 floats) into 8 lane accumulators, four rows at a time so
-//! each chunk of x is loaded once per block; LLVM emits unaligned packed loads and packed
-//! multiply/adds; the remainder is summed scalar. The summation order is fixed: lane k
-//! accumulates inputs `i ≡ k (mod 8)` of the full chunks, lanes are combined
-//! ((0+4)+(2+6))+((1+5)+(3+7)), then the tail in order.
+//! `y[o] = act(b[o] + Σ_i W[o][i] · x[i])` with W row-major `[out][in]`, computed as a dot product
+//! per row, [`ROWS`] rows at a time so that each loaded chunk of `x` serves both rows.
+//!
+//! **Summation order** (fixed, the same for every row, every target and every blocking):
+//! 1. lane k of 16 accumulators sums `W[o][i]·x[i]` over the inputs `i ≡ k (mod 16)` of the full
+//!    16-float chunks, in increasing `i`;
+//! 2. the 16 lanes fold to 4: `s[k] = (acc[k] + acc[k+4]) + (acc[k+8] + acc[k+12])`;
+//! 3. each remaining full 4-float chunk adds `W[o][i]·x[i]` into `s[i mod 4]`;
+//! 4. `((s[0] + s[1]) + s[2]) + s[3]`, then the last `in mod 4` products in order, then the bias.
+//!
+//! Products and sums are separate f32 operations (Rust never contracts them into FMAs), so the
+//! result is bit-identical on every target. On x86-64 LLVM turns steps 1–3 into packed SSE
+//! multiplies and adds (4 lanes, unaligned loads) without any reassociation: the lanes are
+//! independent accumulators, not a reordered reduction.
+//!
+//! Codegen note: after steps 1 and 3 the accumulators pass through [`core::hint::black_box`],
+//! an identity. It only stops LLVM's SLP vectoriser from grouping the loop's accumulators by the
+//! shape of the fold that follows (it otherwise picks 2-wide vectors or vectors across rows,
+//! which measured 2× slower); it costs a few stack stores per row.
 
 use crate::activation::Activation;
+use core::hint::black_box;
 
-/// Floats per chunk of the dot product.
-const LANES: usize = 8;
-/// Bytes per chunk.
+/// Lanes of the main accumulator (step 1).
+const LANES: usize = 16;
+/// Bytes of one main chunk of a weight row.
 const CHUNK: usize = 4 * LANES;
 /// Rows computed together (they share each loaded chunk of `x`).
-const ROWS: usize = 4;
+const ROWS: usize = 2;
 
 #[inline(always)]
 fn le(b: &[u8; 4]) -> f32 {
     f32::from_le_bytes(*b)
 }
 
+/// Dot products of `R` weight rows (each `4·x.len()` little-endian f32 bytes) with `x`, in the
+/// order documented in the module header. Rows shorter than that (which the blob parser rules
+/// out) only lose terms; nothing panics.
 #[inline(always)]
-fn reduce(acc: &[f32; LANES]) -> f32 {
-    ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7]))
-}
-
-#[inline(always)]
-fn fma_chunk(acc: &mut [f32; LANES], w: &[u8; CHUNK], x: &[f32; LANES]) {
-    let (w4, _) = w.as_chunks::<4>();
-    for k in 0..LANES {
-        acc[k] += le(&w4[k]) * x[k];
+fn dot_rows<const R: usize>(rows: [&[u8]; R], x: &[f32]) -> [f32; R] {
+    // Step 1: full 16-float chunks.
+    let (xs, _) = x.as_chunks::<LANES>();
+    let main: [&[[u8; CHUNK]]; R] = core::array::from_fn(|r| rows[r].as_chunks::<CHUNK>().0);
+    let n_main = main.iter().fold(xs.len(), |n, m| n.min(m.len()));
+    let mut acc = [[0.0f32; LANES]; R];
+    for j in 0..n_main {
+        let xc = &xs[j];
+        for r in 0..R {
+            let (w4, _) = main[r][j].as_chunks::<4>();
+            for k in 0..LANES {
+                acc[r][k] += le(&w4[k]) * xc[k];
+            }
+        }
     }
+    let acc = black_box(acc);
+    // Step 2: fold 16 lanes to 4.
+    let mut s: [[f32; 4]; R] = core::array::from_fn(|r| {
+        let a = &acc[r];
+        core::array::from_fn(|k| (a[k] + a[k + 4]) + (a[k + 8] + a[k + 12]))
+    });
+    // Step 3: full 4-float chunks.
+    let done = LANES * n_main;
+    let x_rest = x.get(done..).unwrap_or(&[]);
+    let (x4, _) = x_rest.as_chunks::<4>();
+    let rest: [&[u8]; R] = core::array::from_fn(|r| rows[r].get(4 * done..).unwrap_or(&[]));
+    let quads: [&[[u8; 16]]; R] = core::array::from_fn(|r| rest[r].as_chunks::<16>().0);
+    let n_quad = quads.iter().fold(x4.len(), |n, q| n.min(q.len()));
+    for q in 0..n_quad {
+        let xc = &x4[q];
+        for r in 0..R {
+            let (w4, _) = quads[r][q].as_chunks::<4>();
+            for k in 0..4 {
+                s[r][k] += le(&w4[k]) * xc[k];
+            }
+        }
+    }
+    let s = black_box(s);
+    // Step 4: horizontal sum, then the last products in order.
+    let x_tail = x_rest.get(4 * n_quad..).unwrap_or(&[]);
+    core::array::from_fn(|r| {
+        let v = &s[r];
+        let mut sum = ((v[0] + v[1]) + v[2]) + v[3];
+        let tail = rest[r].get(16 * n_quad..).unwrap_or(&[]);
+        for (w, &xv) in tail.as_chunks::<4>().0.iter().zip(x_tail) {
+            sum += le(w) * xv;
+        }
+        sum
+    })
 }
 
 /// Dot product of a row of little-endian f32 bytes (`4·x.len()` bytes) with `x`.
 #[inline(always)]
 pub(crate) fn dot_le(row: &[u8], x: &[f32]) -> f32 {
-    let mut acc = [0.0f32; LANES];
-    let (rows, row_tail) = row.as_chunks::<CHUNK>();
-    let (xs, x_tail) = x.as_chunks::<LANES>();
-    for (r, xc) in rows.iter().zip(xs) {
-        fma_chunk(&mut acc, r, xc);
-    }
-    let mut sum = reduce(&acc);
-    let (tail4, _) = row_tail.as_chunks::<4>();
-    for (r, &xv) in tail4.iter().zip(x_tail) {
-        sum += le(r) * xv;
-    }
-    sum
+    let [d] = dot_rows([row], x);
+    d
 }
 
 /// One dense layer: `weight` holds `out.len() × x.len()` f32 (LE bytes, row-major), `bias`
-/// `out.len()` f32. The caller guarantees the byte lengths (checked by the blob parser).
-/// Rows are processed [`ROWS`] at a time so that each chunk of `x` is loaded once per block;
-/// every row's summation order is the one of [`dot_le`].
+/// `out.len()` f32. The caller guarantees the byte lengths (checked by the blob parser); shorter
+/// slices give zeros for the missing terms, never a panic.
 #[inline]
 pub(crate) fn dense_into(weight: &[u8], bias: &[u8], x: &[f32], out: &mut [f32], act: Activation) {
-    let n_in = x.len();
-    let row_bytes = 4 * n_in;
-    let (xs, x_tail) = x.as_chunks::<LANES>();
-    let full = xs.len() * CHUNK;
+    let row_bytes = 4 * x.len();
     let (bias4, _) = bias.as_chunks::<4>();
-    let mut o = 0;
-    if row_bytes > 0 {
-        for (block, outs) in weight
-            .chunks_exact(ROWS * row_bytes)
-            .zip(out.chunks_exact_mut(ROWS))
-        {
-            let mut acc = [[0.0f32; LANES]; ROWS];
-            let rows: [&[u8]; ROWS] =
-                core::array::from_fn(|r| &block[r * row_bytes..(r + 1) * row_bytes]);
-            let chunks: [&[[u8; CHUNK]]; ROWS] =
-                core::array::from_fn(|r| rows[r][..full].as_chunks::<CHUNK>().0);
-            for (j, xc) in xs.iter().enumerate() {
-                for r in 0..ROWS {
-                    fma_chunk(&mut acc[r], &chunks[r][j], xc);
-                }
-            }
-            for r in 0..ROWS {
-                let mut sum = reduce(&acc[r]);
-                let (tail4, _) = rows[r][full..].as_chunks::<4>();
-                for (w, &xv) in tail4.iter().zip(x_tail) {
-                    sum += le(w) * xv;
-                }
-                outs[r] = sum + bias4.get(o + r).map_or(0.0, le);
-            }
-            o += ROWS;
-        }
-    }
-    for (k, slot) in out.iter_mut().enumerate().skip(o) {
-        let row = weight
+    let row = |k: usize| {
+        weight
             .get(k * row_bytes..(k + 1) * row_bytes)
-            .unwrap_or(&[]);
-        *slot = dot_le(row, x) + bias4.get(k).map_or(0.0, le);
+            .unwrap_or(&[])
+    };
+    let (blocks, rest) = out.as_chunks_mut::<ROWS>();
+    let mut o = 0;
+    for block in blocks {
+        let rows: [&[u8]; ROWS] = core::array::from_fn(|r| row(o + r));
+        let d = dot_rows(rows, x);
+        for r in 0..ROWS {
+            block[r] = d[r] + bias4.get(o + r).map_or(0.0, le);
+        }
+        o += ROWS;
+    }
+    for slot in rest {
+        *slot = dot_le(row(o), x) + bias4.get(o).map_or(0.0, le);
+        o += 1;
     }
     act.apply_in_place(out);
 }
