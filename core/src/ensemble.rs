@@ -36,6 +36,8 @@ pub struct Ensemble<'a, const L: usize, const W: usize, const E: usize> {
     mean: [[f32; W]; E],
     logvar: [[f32; W]; E],
     eps: [f32; W],
+    /// Visit members in reverse on the next multi-member evaluation (see [`Ensemble::order`]).
+    reverse_next: bool,
 }
 
 impl<'a, const L: usize, const W: usize, const E: usize> Ensemble<'a, L, W, E> {
@@ -58,6 +60,7 @@ impl<'a, const L: usize, const W: usize, const E: usize> Ensemble<'a, L, W, E> {
             mean: [[0.0; W]; E],
             logvar: [[0.0; W]; E],
             eps: [0.0; W],
+            reverse_next: false,
         })
     }
 
@@ -109,6 +112,15 @@ impl<'a, const L: usize, const W: usize, const E: usize> Ensemble<'a, L, W, E> {
         }
     }
 
+    /// The `k`-th of `n` members to visit in this multi-member evaluation: alternately forward
+    /// and backward ("serpentine"), so that the members evaluated last in one call, whose
+    /// weights are still in the cache (the Hopper ensemble's f32 weights are ~3.6 MB, more than
+    /// the 2 MiB L2 of the machine in benches/RESULTS.md), are the first ones of the next call.
+    /// Each member's result is independent of the order, so outputs are bit-identical.
+    fn order(reverse: bool, n: usize, k: usize) -> usize {
+        if reverse { n - 1 - k } else { k }
+    }
+
     fn load(&mut self, state: &[f32], action: &[f32]) -> Result<(), InferenceError> {
         if state.len() != self.state_dim() {
             return Err(InferenceError::DimensionMismatch);
@@ -152,7 +164,10 @@ impl<'a, const L: usize, const W: usize, const E: usize> Ensemble<'a, L, W, E> {
             return Err(InferenceError::DimensionMismatch);
         }
         self.load(state, action)?;
-        for m in 0..e {
+        let reverse = self.reverse_next;
+        self.reverse_next = !reverse;
+        for k in 0..e {
+            let m = Self::order(reverse, e, k);
             self.eval_member(m);
             means[m * t..(m + 1) * t].copy_from_slice(&self.mean[m][..t]);
             logvars[m * t..(m + 1) * t].copy_from_slice(&self.logvar[m][..t]);
@@ -173,8 +188,11 @@ impl<'a, const L: usize, const W: usize, const E: usize> Ensemble<'a, L, W, E> {
     }
 
     fn eval_elites(&mut self) {
-        for k in 0..self.elites.len() {
-            let m = usize::from(self.elites[k]);
+        let n = self.elites.len();
+        let reverse = self.reverse_next;
+        self.reverse_next = !reverse;
+        for k in 0..n {
+            let m = usize::from(self.elites[Self::order(reverse, n, k)]);
             self.eval_member(m);
         }
     }
