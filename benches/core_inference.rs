@@ -8,6 +8,7 @@ mod core_common;
 use core_common::*;
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use dembpo_core::EliteChoice;
+use dembpo_core::weights::WeightDtype;
 use rand::SeedableRng;
 
 /// On-CPU nanoseconds of the current thread (first field of /proc/thread-self/schedstat), so
@@ -34,8 +35,10 @@ fn cpu_us_per_call(mut f: impl FnMut(), calls: u32) -> Option<f64> {
 
 fn bench(c: &mut Criterion) {
     let ens_blob = hopper_ensemble_blob(1);
+    let ens_bf16_blob = hopper_ensemble_blob_with(1, WeightDtype::Bf16);
     let actor_blob = hopper_actor_blob(2);
     let mut ens = Box::new(HopperEnsemble::from_blob(&ens_blob).unwrap());
+    let mut ens_bf16 = Box::new(HopperEnsemble::from_blob(&ens_bf16_blob).unwrap());
     let mut actor = Box::new(HopperActor::from_blob(&actor_blob).unwrap());
     let s: [f32; HOPPER_S] = core::array::from_fn(|i| 0.1 * i as f32 - 0.5);
     let a = [0.2f32, -0.3, 0.4];
@@ -44,10 +47,18 @@ fn bench(c: &mut Criterion) {
     let mut logvars = vec![0.0f32; MEMBERS * t];
     let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(0);
 
-    if let (Some(e), Some(p)) = (
+    if let (Some(e), Some(eb), Some(p)) = (
         cpu_us_per_call(
             || {
                 ens.all_members_into(black_box(&s), &a, &mut means, &mut logvars)
+                    .unwrap()
+            },
+            500,
+        ),
+        cpu_us_per_call(
+            || {
+                ens_bf16
+                    .all_members_into(black_box(&s), &a, &mut means, &mut logvars)
                     .unwrap()
             },
             500,
@@ -64,12 +75,20 @@ fn bench(c: &mut Criterion) {
         ),
     ) {
         println!(
-            "on-CPU time per call (median of 7): ensemble all 7 members {e:.1} µs (bar 150), actor {p:.2} µs (bar 15)"
+            "on-CPU time per call (median of 7): ensemble all 7 members {e:.1} µs f32, {eb:.1} µs bf16 (bar 150), actor {p:.2} µs (bar 15)"
         );
     }
     c.bench_function("core/ensemble_all_7_members (Hopper 14->4x200->24)", |b| {
         b.iter(|| {
             ens.all_members_into(black_box(&s), black_box(&a), &mut means, &mut logvars)
+                .unwrap();
+            black_box(&means);
+        })
+    });
+    c.bench_function("core/ensemble_all_7_members_bf16 (Hopper)", |b| {
+        b.iter(|| {
+            ens_bf16
+                .all_members_into(black_box(&s), black_box(&a), &mut means, &mut logvars)
                 .unwrap();
             black_box(&means);
         })

@@ -48,6 +48,7 @@ extern "C" {
 #define DEMBPO_E_CHECKSUM (-21)
 #define DEMBPO_E_NONFINITE (-22)
 #define DEMBPO_E_NORMALISER (-23)
+#define DEMBPO_E_WEIGHT_TYPE (-25)   /* unknown weight-type byte (f32 = 0, bf16 = 1) */
 
 /* Opaque engines live in caller memory; pass that memory's address as the handle. */
 typedef void dembpo_ensemble;

@@ -64,6 +64,7 @@ pub fn weight_error_code(e: WeightError) -> c_int {
         WeightError::NonFiniteWeight => -22,
         WeightError::InvalidNormaliser => -23,
         WeightError::BufferTooSmall | WeightError::TooLarge => -24,
+        WeightError::UnknownWeightDtype(_) => -25,
     }
 }
 

@@ -1,4 +1,4 @@
-//! Dense-layer kernel over weights stored as little-endian f32 bytes (any alignment).
+//! Dense-layer kernel over weights stored as little-endian f32 or bf16 bytes (any alignment).
 //!
 //! `y[o] = act(b[o] + Σ_i W[o][i] · x[i])` with W row-major `[out][in]`, computed as a dot product
 //! per row, [`ROWS`] rows at a time so that each loaded chunk of `x` serves both rows.
@@ -9,6 +9,9 @@
 //! 2. the 16 lanes fold to 4: `s[k] = (acc[k] + acc[k+4]) + (acc[k+8] + acc[k+12])`;
 //! 3. each remaining full 4-float chunk adds `W[o][i]·x[i]` into `s[i mod 4]`;
 //! 4. `((s[0] + s[1]) + s[2]) + s[3]`, then the last `in mod 4` products in order, then the bias.
+//!
+//! A bf16 weight is widened exactly to f32 (`bits << 16`) before its product, so a bf16 blob is
+//! evaluated as the f32 network whose weights are the bf16 values, in the same order.
 //!
 //! Products and sums are separate f32 operations (Rust never contracts them into FMAs), so the
 //! result is bit-identical on every target. On x86-64 LLVM turns steps 1–3 into packed SSE
@@ -25,8 +28,6 @@ use core::hint::black_box;
 
 /// Lanes of the main accumulator (step 1).
 const LANES: usize = 16;
-/// Bytes of one main chunk of a weight row.
-const CHUNK: usize = 4 * LANES;
 /// Rows computed together (they share each loaded chunk of `x`).
 const ROWS: usize = 2;
 
@@ -35,22 +36,42 @@ fn le(b: &[u8; 4]) -> f32 {
     f32::from_le_bytes(*b)
 }
 
-/// Dot products of `R` weight rows (each `4·x.len()` little-endian f32 bytes) with `x`, in the
-/// order documented in the module header. Rows shorter than that (which the blob parser rules
-/// out) only lose terms; nothing panics.
+/// One stored weight: its little-endian bytes, widened to f32.
+pub(crate) trait Weight: Copy {
+    /// The weight's value.
+    fn value(&self) -> f32;
+}
+
+impl Weight for [u8; 4] {
+    #[inline(always)]
+    fn value(&self) -> f32 {
+        f32::from_le_bytes(*self)
+    }
+}
+
+impl Weight for [u8; 2] {
+    #[inline(always)]
+    fn value(&self) -> f32 {
+        crate::weights::bf16_to_f32(u16::from_le_bytes(*self))
+    }
+}
+
+/// Dot products of `R` weight rows (each `x.len()` weights) with `x`, in the order documented in
+/// the module header. Rows shorter than that (which the blob parser rules out) only lose terms;
+/// nothing panics.
 #[inline(always)]
-fn dot_rows<const R: usize>(rows: [&[u8]; R], x: &[f32]) -> [f32; R] {
+fn dot_rows<const R: usize, T: Weight>(rows: [&[T]; R], x: &[f32]) -> [f32; R] {
     // Step 1: full 16-float chunks.
     let (xs, _) = x.as_chunks::<LANES>();
-    let main: [&[[u8; CHUNK]]; R] = core::array::from_fn(|r| rows[r].as_chunks::<CHUNK>().0);
+    let main: [&[[T; LANES]]; R] = core::array::from_fn(|r| rows[r].as_chunks::<LANES>().0);
     let n_main = main.iter().fold(xs.len(), |n, m| n.min(m.len()));
     let mut acc = [[0.0f32; LANES]; R];
     for j in 0..n_main {
         let xc = &xs[j];
         for r in 0..R {
-            let (w4, _) = main[r][j].as_chunks::<4>();
+            let w = &main[r][j];
             for k in 0..LANES {
-                acc[r][k] += le(&w4[k]) * xc[k];
+                acc[r][k] += w[k].value() * xc[k];
             }
         }
     }
@@ -64,15 +85,15 @@ fn dot_rows<const R: usize>(rows: [&[u8]; R], x: &[f32]) -> [f32; R] {
     let done = LANES * n_main;
     let x_rest = x.get(done..).unwrap_or(&[]);
     let (x4, _) = x_rest.as_chunks::<4>();
-    let rest: [&[u8]; R] = core::array::from_fn(|r| rows[r].get(4 * done..).unwrap_or(&[]));
-    let quads: [&[[u8; 16]]; R] = core::array::from_fn(|r| rest[r].as_chunks::<16>().0);
+    let rest: [&[T]; R] = core::array::from_fn(|r| rows[r].get(done..).unwrap_or(&[]));
+    let quads: [&[[T; 4]]; R] = core::array::from_fn(|r| rest[r].as_chunks::<4>().0);
     let n_quad = quads.iter().fold(x4.len(), |n, q| n.min(q.len()));
     for q in 0..n_quad {
         let xc = &x4[q];
         for r in 0..R {
-            let (w4, _) = quads[r][q].as_chunks::<4>();
+            let w = &quads[r][q];
             for k in 0..4 {
-                s[r][k] += le(&w4[k]) * xc[k];
+                s[r][k] += w[k].value() * xc[k];
             }
         }
     }
@@ -82,37 +103,39 @@ fn dot_rows<const R: usize>(rows: [&[u8]; R], x: &[f32]) -> [f32; R] {
     core::array::from_fn(|r| {
         let v = &s[r];
         let mut sum = ((v[0] + v[1]) + v[2]) + v[3];
-        let tail = rest[r].get(16 * n_quad..).unwrap_or(&[]);
-        for (w, &xv) in tail.as_chunks::<4>().0.iter().zip(x_tail) {
-            sum += le(w) * xv;
+        let tail = rest[r].get(4 * n_quad..).unwrap_or(&[]);
+        for (w, &xv) in tail.iter().zip(x_tail) {
+            sum += w.value() * xv;
         }
         sum
     })
 }
 
 /// Dot product of a row of little-endian f32 bytes (`4·x.len()` bytes) with `x`.
-#[inline(always)]
+#[cfg(test)]
 pub(crate) fn dot_le(row: &[u8], x: &[f32]) -> f32 {
-    let [d] = dot_rows([row], x);
+    let [d] = dot_rows([row.as_chunks::<4>().0], x);
     d
 }
 
-/// One dense layer: `weight` holds `out.len() × x.len()` f32 (LE bytes, row-major), `bias`
-/// `out.len()` f32. The caller guarantees the byte lengths (checked by the blob parser); shorter
-/// slices give zeros for the missing terms, never a panic.
+/// One dense layer: `weight` holds `out.len() × x.len()` weights (row-major), `bias`
+/// `out.len()` little-endian f32. The caller guarantees the lengths (checked by the blob
+/// parser); shorter slices give zeros for the missing terms, never a panic.
 #[inline]
-pub(crate) fn dense_into(weight: &[u8], bias: &[u8], x: &[f32], out: &mut [f32], act: Activation) {
-    let row_bytes = 4 * x.len();
+pub(crate) fn dense_into<T: Weight>(
+    weight: &[T],
+    bias: &[u8],
+    x: &[f32],
+    out: &mut [f32],
+    act: Activation,
+) {
+    let n_in = x.len();
     let (bias4, _) = bias.as_chunks::<4>();
-    let row = |k: usize| {
-        weight
-            .get(k * row_bytes..(k + 1) * row_bytes)
-            .unwrap_or(&[])
-    };
+    let row = |k: usize| weight.get(k * n_in..(k + 1) * n_in).unwrap_or(&[]);
     let (blocks, rest) = out.as_chunks_mut::<ROWS>();
     let mut o = 0;
     for block in blocks {
-        let rows: [&[u8]; ROWS] = core::array::from_fn(|r| row(o + r));
+        let rows: [&[T]; ROWS] = core::array::from_fn(|r| row(o + r));
         let d = dot_rows(rows, x);
         for r in 0..ROWS {
             block[r] = d[r] + bias4.get(o + r).map_or(0.0, le);
@@ -120,7 +143,8 @@ pub(crate) fn dense_into(weight: &[u8], bias: &[u8], x: &[f32], out: &mut [f32],
         o += ROWS;
     }
     for slot in rest {
-        *slot = dot_le(row(o), x) + bias4.get(o).map_or(0.0, le);
+        let [d] = dot_rows([row(o)], x);
+        *slot = d + bias4.get(o).map_or(0.0, le);
         o += 1;
     }
     act.apply_in_place(out);
@@ -162,7 +186,7 @@ mod tests {
             for n_in in 0..20 {
                 let mut out = [0.0f32; 10];
                 dense_into(
-                    &wb[..4 * n_in * n_out],
+                    wb[..4 * n_in * n_out].as_chunks::<4>().0,
                     &bb[..4 * n_out],
                     &x[..n_in],
                     &mut out[..n_out],
@@ -188,9 +212,10 @@ mod tests {
         let mut bb = [0u8; 12];
         le(&[0.0, 1.0, -2.0], &mut bb);
         let mut out = [0.0f32; 3];
-        dense_into(&wb, &bb, &[1.0, -1.0], &mut out, Activation::Relu);
+        let w = wb.as_chunks::<4>().0;
+        dense_into(w, &bb, &[1.0, -1.0], &mut out, Activation::Relu);
         assert_eq!(out, [0.0, 0.0, 0.0]);
-        dense_into(&wb, &bb, &[1.0, -1.0], &mut out, Activation::Identity);
+        dense_into(w, &bb, &[1.0, -1.0], &mut out, Activation::Identity);
         assert_eq!(out, [-1.0, -6.0, -1.5]);
     }
 }

@@ -3,7 +3,7 @@
 
 use crate::dense::dense_into;
 use crate::weights::decode::{BlobView, f32_at};
-use crate::weights::{NetworkKind, WeightError};
+use crate::weights::{NetworkKind, WeightDtype, WeightError};
 use core::fmt;
 
 /// A call with slices of the wrong size or an out-of-range member.
@@ -108,6 +108,7 @@ impl<'a, const L: usize, const W: usize> Network<'a, L, W> {
     pub(crate) fn run_member(&mut self, m: usize) -> &[f32] {
         let member = self.view.member_off(m);
         let bytes = self.view.bytes();
+        let dtype = self.view.header().weight_dtype;
         let Scratch { input, ping, pong } = &mut self.scratch;
         let mut src_is_input = true;
         let mut in_ping = false; // where the last output went
@@ -116,7 +117,6 @@ impl<'a, const L: usize, const W: usize> Network<'a, L, W> {
             let (i, o) = (usize::from(layer.in_dim), usize::from(layer.out_dim));
             let w_off = member + layer.weight_off as usize;
             let b_off = member + layer.bias_off as usize;
-            let weight = &bytes[w_off..w_off + 4 * i * o];
             let bias = &bytes[b_off..b_off + 4 * o];
             let (src, dst): (&[f32], &mut [f32]) = if src_is_input {
                 (&input[..i], &mut ping[..o])
@@ -125,7 +125,16 @@ impl<'a, const L: usize, const W: usize> Network<'a, L, W> {
             } else {
                 (&pong[..i], &mut ping[..o])
             };
-            dense_into(weight, bias, src, dst, layer.activation);
+            match dtype {
+                WeightDtype::F32 => {
+                    let weight = &bytes[w_off..w_off + 4 * i * o];
+                    dense_into(weight.as_chunks::<4>().0, bias, src, dst, layer.activation);
+                }
+                WeightDtype::Bf16 => {
+                    let weight = &bytes[w_off..w_off + 2 * i * o];
+                    dense_into(weight.as_chunks::<2>().0, bias, src, dst, layer.activation);
+                }
+            }
             in_ping = if src_is_input { true } else { !in_ping };
             src_is_input = false;
             out_dim = o;

@@ -5,7 +5,8 @@
 use dembpo_core::Direction;
 use dembpo_core::activation::Activation;
 use dembpo_core::weights::{
-    ActorRef, DenseRef, EnsembleRef, MemberRef, NetworkRef, encode_into, encoded_len,
+    ActorRef, DenseRef, EnsembleRef, MemberRef, NetworkRef, WeightDtype, encode_into,
+    encode_with_into, encoded_len, encoded_len_with,
 };
 use rand::{RngCore, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -67,8 +68,14 @@ fn refs(layers: &[(Vec<f32>, Vec<f32>, Activation)]) -> Vec<DenseRef<'_>> {
         .collect()
 }
 
-/// A Hopper forward ensemble blob (7 members × 4×200 SiLU, 14 → 24).
+/// A Hopper forward ensemble blob (7 members × 4×200 SiLU, 14 → 24), f32 weights.
 pub fn hopper_ensemble_blob(seed: u64) -> Vec<u8> {
+    hopper_ensemble_blob_with(seed, WeightDtype::F32)
+}
+
+/// [`hopper_ensemble_blob`] with the W matrices stored as `dtype` (same weights before
+/// rounding).
+pub fn hopper_ensemble_blob_with(seed: u64, dtype: WeightDtype) -> Vec<u8> {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let (s, a) = (HOPPER_S, HOPPER_A);
     let t = s + 1;
@@ -107,8 +114,8 @@ pub fn hopper_ensemble_blob(seed: u64) -> Vec<u8> {
         elites: &elites,
         members: &members,
     });
-    let mut blob = vec![0u8; encoded_len(&net).unwrap()];
-    encode_into(&net, &mut blob).unwrap();
+    let mut blob = vec![0u8; encoded_len_with(&net, dtype).unwrap()];
+    encode_with_into(&net, dtype, &mut blob).unwrap();
     blob
 }
 

@@ -2,7 +2,8 @@
 
 use super::format::{
     CRC_LEN, FIXED_HEADER_LEN, FORMAT_VERSION, Header, LAYER_ENTRY_LEN, LayerSpec, Layout, MAGIC,
-    NetworkKind, WeightError, check_structure, read_u16, read_u32,
+    MIN_FORMAT_VERSION, NetworkKind, WeightDtype, WeightError, check_structure, dense_bytes,
+    read_u16, read_u32,
 };
 use crate::activation::Activation;
 use crate::crc32::crc32;
@@ -17,7 +18,8 @@ pub struct LayerDims {
     pub out_dim: u16,
     /// Activation.
     pub activation: Activation,
-    /// Byte offset of W (out×in, row-major) relative to the member block.
+    /// Byte offset of W (out×in, row-major, in the blob's [`WeightDtype`]) relative to the
+    /// member block.
     pub weight_off: u32,
     /// Byte offset of the bias relative to the member block.
     pub bias_off: u32,
@@ -47,7 +49,7 @@ impl<'a, const L: usize> BlobView<'a, L> {
         }
         let u16_at = |off: usize| read_u16(bytes, off).ok_or(WeightError::Truncated);
         let version = u16_at(4)?;
-        if version != FORMAT_VERSION {
+        if !(MIN_FORMAT_VERSION..=FORMAT_VERSION).contains(&version) {
             return Err(WeightError::UnsupportedVersion(version));
         }
         let kind_code = u16_at(6)?;
@@ -65,9 +67,13 @@ impl<'a, const L: usize> BlobView<'a, L> {
         if crc32(&bytes[..body]) != stored_crc {
             return Err(WeightError::BadChecksum);
         }
-        if bytes[23] != 0 {
-            return Err(WeightError::ReservedNonZero);
-        }
+        let weight_dtype = match (version, bytes[23]) {
+            (1, 0) => WeightDtype::F32,
+            (1, _) => return Err(WeightError::ReservedNonZero),
+            (_, code) => {
+                WeightDtype::from_code(code).ok_or(WeightError::UnknownWeightDtype(code))?
+            }
+        };
         let header = Header {
             kind,
             total_len,
@@ -77,6 +83,7 @@ impl<'a, const L: usize> BlobView<'a, L> {
             members: u16_at(18)?,
             n_elites: u16_at(20)?,
             direction: bytes[22],
+            weight_dtype,
             input_dim: u16_at(24)?,
             n_layers: u16_at(26)?,
         };
@@ -129,12 +136,7 @@ impl<'a, const L: usize> BlobView<'a, L> {
         {
             return Err(WeightError::ReservedNonZero);
         }
-        if bytes[layout.payload_off..body]
-            .chunks_exact(4)
-            .any(|c| !f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_finite())
-        {
-            return Err(WeightError::NonFiniteWeight);
-        }
+        check_payload(bytes, &header, &layout, &specs)?;
         let i_dim = usize::from(header.input_dim);
         let positive = |off: usize, n: usize| {
             bytes[off..off + 4 * n]
@@ -154,7 +156,10 @@ impl<'a, const L: usize> BlobView<'a, L> {
         let mut in_dim = header.input_dim;
         let mut off: usize = 0;
         for spec in &specs {
-            let w = usize::from(in_dim) * usize::from(spec.out_dim) * 4;
+            let out4 = 4 * usize::from(spec.out_dim);
+            // check_structure summed these sizes without overflow.
+            let w = dense_bytes(weight_dtype, usize::from(in_dim), usize::from(spec.out_dim))
+                .map_or(0, |n| n - out4);
             let dims = LayerDims {
                 in_dim,
                 out_dim: spec.out_dim,
@@ -165,7 +170,7 @@ impl<'a, const L: usize> BlobView<'a, L> {
             layers
                 .push(dims)
                 .map_err(|_| WeightError::CapacityExceeded)?;
-            off += w + 4 * usize::from(spec.out_dim);
+            off += w + out4;
             in_dim = spec.out_dim;
         }
         Ok(Self {
@@ -242,6 +247,65 @@ impl<'a, const L: usize> BlobView<'a, L> {
     }
 }
 
+/// Checks every payload value: f32 vectors and f32/bf16 matrices finite, bf16 padding zero.
+/// `layout` passed [`check_structure`] and the blob is at least `layout.total_len` long.
+fn check_payload(
+    bytes: &[u8],
+    header: &Header,
+    layout: &Layout,
+    specs: &[LayerSpec],
+) -> Result<(), WeightError> {
+    let f32s_finite = |b: &[u8]| {
+        b.as_chunks::<4>()
+            .0
+            .iter()
+            .all(|c| f32::from_le_bytes(*c).is_finite())
+    };
+    let region = |off: usize, len: usize| bytes.get(off..off + len).unwrap_or(&[]);
+    if !f32s_finite(region(
+        layout.payload_off,
+        layout.members_off - layout.payload_off,
+    )) {
+        return Err(WeightError::NonFiniteWeight);
+    }
+    let dtype = header.weight_dtype;
+    for m in 0..usize::from(header.members) {
+        let base = layout.members_off + m * layout.member_stride;
+        let mut off = base;
+        let mut in_dim = usize::from(header.input_dim);
+        for spec in specs {
+            let out = usize::from(spec.out_dim);
+            let n = in_dim * out;
+            let w_len = dtype.matrix_bytes(n).unwrap_or(0);
+            let w = region(off, w_len);
+            let ok = match dtype {
+                WeightDtype::F32 => f32s_finite(w),
+                WeightDtype::Bf16 => {
+                    let (entries, pad) = w.split_at(2 * n.min(w.len() / 2));
+                    if pad.iter().any(|&b| b != 0) {
+                        return Err(WeightError::ReservedNonZero);
+                    }
+                    // Exponent all ones = ±∞ or NaN.
+                    entries
+                        .as_chunks::<2>()
+                        .0
+                        .iter()
+                        .all(|c| u16::from_le_bytes(*c) & 0x7F80 != 0x7F80)
+                }
+            };
+            if !ok || !f32s_finite(region(off + w_len, 4 * out)) {
+                return Err(WeightError::NonFiniteWeight);
+            }
+            off += w_len + 4 * out;
+            in_dim = out;
+        }
+        if !f32s_finite(region(off, base + layout.member_stride - off)) {
+            return Err(WeightError::NonFiniteWeight);
+        }
+    }
+    Ok(())
+}
+
 /// Reads the `i`-th little-endian f32 of `bytes`.
 #[inline(always)]
 pub(crate) fn f32_at(bytes: &[u8], i: usize) -> f32 {
@@ -254,6 +318,7 @@ mod tests {
     use super::*;
     use crate::direction::Direction;
     use crate::weights::encode::*;
+    use crate::weights::format::{bf16_to_f32, f32_to_bf16};
 
     const W0: [f32; 6] = [0.1, -0.2, 0.3, 0.4, 0.5, -0.6]; // 2×3
     const B0: [f32; 2] = [0.01, 0.02];
@@ -353,8 +418,12 @@ mod tests {
         assert_eq!(parse(&good[..n - 1]), Err(WeightError::Truncated));
         assert_eq!(mutate(&|b| b[0] = b'X', false), Err(WeightError::BadMagic));
         assert_eq!(
-            mutate(&|b| b[4] = 2, false),
-            Err(WeightError::UnsupportedVersion(2))
+            mutate(&|b| b[4] = 3, false),
+            Err(WeightError::UnsupportedVersion(3))
+        );
+        assert_eq!(
+            mutate(&|b| b[4] = 0, false),
+            Err(WeightError::UnsupportedVersion(0))
         );
         assert_eq!(
             mutate(&|b| b[6] = 9, false),
@@ -365,8 +434,25 @@ mod tests {
             Err(WeightError::BadChecksum)
         );
         assert_eq!(
-            mutate(&|b| b[23] = 1, true),
+            mutate(&|b| b[23] = 7, true),
+            Err(WeightError::UnknownWeightDtype(7))
+        );
+        // Version 1: byte 23 is reserved; an f32 blob relabelled as version 1 still parses.
+        assert_eq!(mutate(&|b| b[4] = 1, true), Ok(()));
+        assert_eq!(
+            mutate(
+                &|b| {
+                    b[4] = 1;
+                    b[23] = 1;
+                },
+                true
+            ),
             Err(WeightError::ReservedNonZero)
+        );
+        // Claiming bf16 for an f32 payload: the length no longer matches.
+        assert_eq!(
+            mutate(&|b| b[23] = 1, true),
+            Err(WeightError::DimensionMismatch)
         );
         assert_eq!(
             mutate(&|b| b[30] = 7, true),
@@ -428,6 +514,144 @@ mod tests {
                 found: NetworkKind::Ensemble
             })
         );
+    }
+
+    /// The ensemble of `ensemble_blob` with bf16 weights (W0 has 6 entries, W1 8: no padding)
+    /// and an MLP with a 3×1 first layer (odd: 2 padding bytes).
+    fn bf16_blobs(ens: &mut [u8], mlp: &mut [u8]) -> (usize, usize) {
+        let l = layers();
+        let bounds_hi = [0.5f32, 0.5];
+        let bounds_lo = [-10.0f32, -10.0];
+        let m = MemberRef {
+            layers: &l,
+            max_logvar: &bounds_hi,
+            min_logvar: &bounds_lo,
+        };
+        let members = [m, m];
+        let net = NetworkRef::Ensemble(EnsembleRef {
+            state_dim: 1,
+            action_dim: 2,
+            direction: Direction::Backward,
+            input_mean: &[0.0, 0.0, 0.0],
+            input_std: &[1.0, 2.0, 3.0],
+            target_mean: &[0.0, 0.0],
+            target_std: &[1.0, 1.0],
+            elites: &[1],
+            members: &members,
+        });
+        let n = encode_with_into(&net, WeightDtype::Bf16, ens).unwrap();
+        assert_eq!(encoded_len_with(&net, WeightDtype::Bf16), Ok(n));
+        let odd = [DenseRef {
+            weight: &[0.1, 0.2, 0.3],
+            bias: &[0.5],
+            activation: Activation::Identity,
+        }];
+        let mlp_net = NetworkRef::Mlp(MlpRef {
+            input_mean: &[0.0, 0.0, 0.0],
+            input_std: &[1.0, 1.0, 1.0],
+            layers: &odd,
+        });
+        let k = encode_with_into(&mlp_net, WeightDtype::Bf16, mlp).unwrap();
+        (n, k)
+    }
+
+    #[test]
+    fn bf16_round_trip_and_layout() {
+        let (mut ens, mut mlp) = ([0u8; 512], [0u8; 256]);
+        let (n, k) = bf16_blobs(&mut ens, &mut mlp);
+        let mut f32_buf = [0u8; 512];
+        let n32 = ensemble_blob(&mut f32_buf);
+        // Each member's 14 weights shrink from 4 to 2 bytes.
+        assert_eq!(n32 - n, 2 * 2 * 14);
+        let v = BlobView::<4>::parse(&ens[..n]).unwrap();
+        assert_eq!(v.header().weight_dtype, WeightDtype::Bf16);
+        assert_eq!(v.layers()[0].bias_off, 12);
+        assert_eq!(v.layers()[1].weight_off, 20);
+        assert_eq!(v.layers()[1].bias_off, 36);
+        assert_eq!(v.layout().member_stride % 4, 0);
+        let m0 = v.layout().members_off;
+        let w0 = u16::from_le_bytes([ens[m0], ens[m0 + 1]]);
+        assert_eq!(w0, f32_to_bf16(0.1));
+        assert_eq!(bf16_to_f32(w0), f32::from_bits(0x3DCD_0000));
+        let mv = BlobView::<1>::parse(&mlp[..k]).unwrap();
+        // 3 bf16 weights + 2 padding bytes, then the bias.
+        assert_eq!(mv.layers()[0].bias_off, 8);
+        assert_eq!(mv.layout().member_stride, 12);
+    }
+
+    #[test]
+    fn bf16_malformations() {
+        let (mut ens, mut mlp) = ([0u8; 512], [0u8; 256]);
+        let (n, k) = bf16_blobs(&mut ens, &mut mlp);
+        let check = |blob: &[u8], f: &dyn Fn(&mut [u8])| {
+            let mut b = [0u8; 512];
+            b[..blob.len()].copy_from_slice(blob);
+            f(&mut b[..blob.len()]);
+            reseal(&mut b[..blob.len()]);
+            BlobView::<4>::parse(&b[..blob.len()]).map(|_| ())
+        };
+        let v = BlobView::<4>::parse(&ens[..n]).unwrap();
+        let m1 = v.layout().members_off + v.layout().member_stride;
+        // bf16 +∞ (0x7F80) and a NaN (0x7FC0) in member 1's first W.
+        assert_eq!(
+            check(&ens[..n], &|b| b[m1..m1 + 2]
+                .copy_from_slice(&0x7F80u16.to_le_bytes())),
+            Err(WeightError::NonFiniteWeight)
+        );
+        assert_eq!(
+            check(&ens[..n], &|b| b[m1 + 2..m1 + 4]
+                .copy_from_slice(&0xFFC0u16.to_le_bytes())),
+            Err(WeightError::NonFiniteWeight)
+        );
+        // A NaN f32 bias after a bf16 matrix.
+        assert_eq!(
+            check(&ens[..n], &|b| b[m1 + 12..m1 + 16]
+                .copy_from_slice(&f32::NAN.to_le_bytes())),
+            Err(WeightError::NonFiniteWeight)
+        );
+        let mo = BlobView::<1>::parse(&mlp[..k])
+            .unwrap()
+            .layout()
+            .members_off;
+        assert_eq!(
+            check(&mlp[..k], &|b| b[mo + 6] = 1),
+            Err(WeightError::ReservedNonZero)
+        );
+        assert!(check(&mlp[..k], &|_| ()).is_ok());
+        // f32 weights beyond bf16's range are rejected by the encoder.
+        let big = [DenseRef {
+            weight: &[f32::MAX, 0.0, 0.0],
+            bias: &[0.5],
+            activation: Activation::Identity,
+        }];
+        let net = NetworkRef::Mlp(MlpRef {
+            input_mean: &[0.0, 0.0, 0.0],
+            input_std: &[1.0, 1.0, 1.0],
+            layers: &big,
+        });
+        let mut buf = [0u8; 256];
+        assert_eq!(
+            encode_with_into(&net, WeightDtype::Bf16, &mut buf),
+            Err(WeightError::NonFiniteWeight)
+        );
+        assert!(encode_into(&net, &mut buf).is_ok());
+    }
+
+    #[test]
+    fn bf16_rounding() {
+        assert_eq!(f32_to_bf16(1.0), 0x3F80);
+        assert_eq!(f32_to_bf16(-2.5), 0xC020);
+        // 1 + 2^-8 is halfway between 1 and 1 + 2^-7: ties to even (1.0).
+        assert_eq!(f32_to_bf16(1.0 + 1.0 / 256.0), 0x3F80);
+        // 1 + 3·2^-8 is halfway between 1 + 2^-7 and 1 + 2^-6: ties to even (1 + 2^-6).
+        assert_eq!(f32_to_bf16(1.0 + 3.0 / 256.0), 0x3F82);
+        assert_eq!(f32_to_bf16(f32::MAX), 0x7F80);
+        assert!(bf16_to_f32(f32_to_bf16(f32::NAN)).is_nan());
+        for i in 0..1000 {
+            let x = (i as f32 * 0.731).sin() * 10.0;
+            let y = bf16_to_f32(f32_to_bf16(x));
+            assert!((y - x).abs() <= x.abs() / 256.0, "{x} {y}");
+        }
     }
 
     #[test]

@@ -1,13 +1,15 @@
 //! Encoder: writes a network into a caller-provided byte buffer in the layout of
 //! [`super::format`]. The shell's exporter calls [`encoded_len`], allocates that many bytes and
-//! calls [`encode_into`]; it never writes the format itself.
+//! calls [`encode_into`]; it never writes the format itself. [`encoded_len_with`] and
+//! [`encode_with_into`] do the same with a chosen [`WeightDtype`] for the W matrices (bf16
+//! rounds each weight to nearest, ties to even).
 //!
 //! The encoder applies the same rules as the decoder (dimensions, finiteness, positive
 //! normaliser std, elites), so every blob it writes parses.
 
 use super::format::{
     CRC_LEN, FIXED_HEADER_LEN, FORMAT_VERSION, Header, LAYER_ENTRY_LEN, LayerSpec, Layout, MAGIC,
-    NetworkKind, WeightError, check_structure,
+    NetworkKind, WeightDtype, WeightError, check_structure, f32_to_bf16,
 };
 use crate::activation::Activation;
 use crate::crc32::crc32;
@@ -148,7 +150,7 @@ struct Plan {
     layout: Layout,
 }
 
-fn plan(net: &NetworkRef<'_>) -> Result<Plan, WeightError> {
+fn plan(net: &NetworkRef<'_>, weight_dtype: WeightDtype) -> Result<Plan, WeightError> {
     let dm = WeightError::DimensionMismatch;
     let (kind, s, a, t, e, k, dir, i_dim, layers) = match net {
         NetworkRef::Mlp(m) => {
@@ -207,6 +209,7 @@ fn plan(net: &NetworkRef<'_>) -> Result<Plan, WeightError> {
         members: to_u16(e)?,
         n_elites: to_u16(k)?,
         direction: dir,
+        weight_dtype,
         input_dim: to_u16(i_dim)?,
         n_layers: to_u16(specs.len())?,
     };
@@ -224,7 +227,12 @@ fn plan(net: &NetworkRef<'_>) -> Result<Plan, WeightError> {
 
 /// Number of bytes [`encode_into`] writes for `net`, or the reason it cannot be encoded.
 pub fn encoded_len(net: &NetworkRef<'_>) -> Result<usize, WeightError> {
-    Ok(plan(net)?.layout.total_len)
+    encoded_len_with(net, WeightDtype::F32)
+}
+
+/// Number of bytes [`encode_with_into`] writes for `net` with W matrices stored as `dtype`.
+pub fn encoded_len_with(net: &NetworkRef<'_>, dtype: WeightDtype) -> Result<usize, WeightError> {
+    Ok(plan(net, dtype)?.layout.total_len)
 }
 
 fn check_finite(xs: &[f32]) -> Result<(), WeightError> {
@@ -255,7 +263,11 @@ fn check_norm(mean: &[f32], std: &[f32], n: usize) -> Result<(), WeightError> {
     }
 }
 
-fn check_layers(layers: &[DenseRef<'_>], specs: &[LayerSpec]) -> Result<(), WeightError> {
+fn check_layers(
+    layers: &[DenseRef<'_>],
+    specs: &[LayerSpec],
+    dtype: WeightDtype,
+) -> Result<(), WeightError> {
     if layers.len() != specs.len() {
         return Err(WeightError::DimensionMismatch);
     }
@@ -265,6 +277,11 @@ fn check_layers(layers: &[DenseRef<'_>], specs: &[LayerSpec]) -> Result<(), Weig
         }
         check_finite(l.weight)?;
         check_finite(l.bias)?;
+        // Finite f32 weights beyond bf16's range would round to ±∞.
+        if dtype == WeightDtype::Bf16 && l.weight.iter().any(|&x| f32_to_bf16(x) & 0x7F80 == 0x7F80)
+        {
+            return Err(WeightError::NonFiniteWeight);
+        }
     }
     Ok(())
 }
@@ -288,40 +305,61 @@ impl Writer<'_> {
             self.bytes(&x.to_le_bytes());
         }
     }
-    fn layers(&mut self, layers: &[DenseRef<'_>]) {
+    fn layers(&mut self, layers: &[DenseRef<'_>], dtype: WeightDtype) {
         for l in layers {
-            self.f32s(l.weight);
+            match dtype {
+                WeightDtype::F32 => self.f32s(l.weight),
+                WeightDtype::Bf16 => {
+                    for &x in l.weight {
+                        self.u16(f32_to_bf16(x));
+                    }
+                    if l.weight.len() % 2 == 1 {
+                        self.u16(0);
+                    }
+                }
+            }
             self.f32s(l.bias);
         }
     }
 }
 
 /// Writes `net` into `out[..n]` and returns `n` ([`encoded_len`]). Nothing is written when an
-/// error is returned.
+/// error is returned. The W matrices are stored as f32 (exact).
 pub fn encode_into(net: &NetworkRef<'_>, out: &mut [u8]) -> Result<usize, WeightError> {
+    encode_with_into(net, WeightDtype::F32, out)
+}
+
+/// As [`encode_into`] with the W matrices stored as `dtype` ([`encoded_len_with`] bytes). With
+/// [`WeightDtype::Bf16`] a weight whose bf16 rounding overflows is a
+/// [`WeightError::NonFiniteWeight`].
+pub fn encode_with_into(
+    net: &NetworkRef<'_>,
+    dtype: WeightDtype,
+    out: &mut [u8],
+) -> Result<usize, WeightError> {
     let Plan {
         header,
         specs,
         layout,
-    } = plan(net)?;
+    } = plan(net, dtype)?;
     let i_dim = usize::from(header.input_dim);
     // Validate all content before writing anything.
     match net {
         NetworkRef::Mlp(m) => {
             check_norm(m.input_mean, m.input_std, i_dim)?;
-            check_layers(m.layers, &specs)?;
+            check_layers(m.layers, &specs, dtype)?;
         }
         NetworkRef::Actor(m) => {
             check_norm(m.input_mean, m.input_std, i_dim)?;
             check_finite(m.action_scale)?;
             check_finite(m.action_offset)?;
-            check_layers(m.layers, &specs)?;
+            check_layers(m.layers, &specs, dtype)?;
         }
         NetworkRef::Reverse(m) => {
             check_norm(m.input_mean, m.input_std, i_dim)?;
             check_finite(m.max_logvar)?;
             check_finite(m.min_logvar)?;
-            check_layers(m.layers, &specs)?;
+            check_layers(m.layers, &specs, dtype)?;
         }
         NetworkRef::Ensemble(m) => {
             let t = usize::from(header.target_dim);
@@ -333,7 +371,7 @@ pub fn encode_into(net: &NetworkRef<'_>, out: &mut [u8]) -> Result<usize, Weight
                 }
             }
             for mem in m.members {
-                check_layers(mem.layers, &specs)?;
+                check_layers(mem.layers, &specs, dtype)?;
                 check_len(mem.max_logvar, t)?;
                 check_len(mem.min_logvar, t)?;
                 check_finite(mem.max_logvar)?;
@@ -353,7 +391,7 @@ pub fn encode_into(net: &NetworkRef<'_>, out: &mut [u8]) -> Result<usize, Weight
     w.u16(header.target_dim);
     w.u16(header.members);
     w.u16(header.n_elites);
-    w.bytes(&[header.direction, 0]);
+    w.bytes(&[header.direction, dtype.code()]);
     w.u16(header.input_dim);
     w.u16(header.n_layers);
     debug_assert_eq!(w.pos, FIXED_HEADER_LEN);
@@ -374,19 +412,19 @@ pub fn encode_into(net: &NetworkRef<'_>, out: &mut [u8]) -> Result<usize, Weight
         NetworkRef::Mlp(m) => {
             w.f32s(m.input_mean);
             w.f32s(m.input_std);
-            w.layers(m.layers);
+            w.layers(m.layers, dtype);
         }
         NetworkRef::Actor(m) => {
             w.f32s(m.input_mean);
             w.f32s(m.input_std);
             w.f32s(m.action_scale);
             w.f32s(m.action_offset);
-            w.layers(m.layers);
+            w.layers(m.layers, dtype);
         }
         NetworkRef::Reverse(m) => {
             w.f32s(m.input_mean);
             w.f32s(m.input_std);
-            w.layers(m.layers);
+            w.layers(m.layers, dtype);
             w.f32s(m.max_logvar);
             w.f32s(m.min_logvar);
         }
@@ -396,7 +434,7 @@ pub fn encode_into(net: &NetworkRef<'_>, out: &mut [u8]) -> Result<usize, Weight
             w.f32s(m.target_mean);
             w.f32s(m.target_std);
             for mem in m.members {
-                w.layers(mem.layers);
+                w.layers(mem.layers, dtype);
                 w.f32s(mem.max_logvar);
                 w.f32s(mem.min_logvar);
             }

@@ -1,5 +1,5 @@
-//! Byte layout of a weight blob (format version 1) and the structure rules shared by the encoder
-//! and the decoder.
+//! Byte layout of a weight blob (format version 2; version 1 is read too) and the structure rules
+//! shared by the encoder and the decoder.
 //!
 //! All integers and floats are little-endian; there is no alignment requirement on the buffer
 //! (every field is read byte-wise). Offsets are in bytes from the start of the blob.
@@ -7,7 +7,7 @@
 //! ```text
 //! offset  size   field
 //! 0       4      magic            b"DMBW"
-//! 4       2      version  u16     = 1 (FORMAT_VERSION)
+//! 4       2      version  u16     = 2 (FORMAT_VERSION); 1 is still read (see below)
 //! 6       2      kind     u16     1 = Mlp, 2 = TanhGaussianActor, 3 = ReversePolicy, 4 = Ensemble
 //! 8       4      total_len u32    length of the whole blob including the trailing CRC
 //! 12      2      S  state_dim     (Mlp: equal to the input dim)
@@ -16,19 +16,23 @@
 //! 18      2      E  members       (Ensemble: ≥ 1; others 1)
 //! 20      2      K  elites        (Ensemble: 1..=E; others 0)
 //! 22      1      direction        (Ensemble: 0 forward, 1 backward; others 0)
-//! 23      1      reserved         = 0
+//! 23      1      weight type      0 = f32, 1 = bf16: the storage of every layer's W (version 1:
+//!                reserved, = 0, i.e. f32). Biases and every other payload vector stay f32.
 //! 24      2      I  input_dim     (Ensemble: S + A; others S)
 //! 26      2      L  layer count   dense layers including the output head, ≥ 1
 //! 28      4·L    per layer: out_dim u16, activation u8 (0 Identity, 1 ReLU, 2 SiLU, 3 Tanh),
 //!                reserved u8 = 0. Layer l's input dim is I for l = 0, else layer l−1's out_dim.
 //! ..      2·K    elite member indices u16 (distinct, < E)
 //! ..      0..3   zero padding so that the payload starts at a multiple of 4
-//! payload (f32, little-endian):
+//! payload (little-endian; f32 unless stated):
 //!   input_mean[I], input_std[I]               input standardisation x̂ = (x − mean) / std
 //!   Ensemble only: target_mean[T], target_std[T]   target de-standardisation y = mean + std·ŷ
 //!   Actor only:    action_scale[A], action_offset[A]   env action = offset + scale·a
 //!   then E member blocks (E = 1 for non-ensembles), each:
-//!     for each layer: W[out][in] row-major (PyTorch nn.Linear convention), then bias[out]
+//!     for each layer: W[out][in] row-major (PyTorch nn.Linear convention) in the weight type,
+//!       then bias[out] (f32). bf16 W: each entry is the upper half of the f32's bits (u16 LE,
+//!       rounded to nearest, ties to even; [`f32_to_bf16`]), followed by 2 zero bytes when
+//!       out·in is odd so that every block stays a multiple of 4 bytes.
 //!     Ensemble only: max_logvar[T], min_logvar[T]
 //!     Reverse only:  max_logvar[A], min_logvar[A]
 //! total_len − 4  4   CRC-32 (IEEE, see crate::crc32) of bytes [0, total_len − 4)
@@ -42,6 +46,14 @@
 //! * Ensemble: last layer has 2·T outputs = [mean, raw log-variance] in standardised target units;
 //!   see [`crate::ensemble`].
 //!
+//! Versions: version 2 gave the reserved byte 23 its meaning; a version-1 blob is read as a
+//! version-2 blob with weight type f32 (its byte 23 must be 0). The encoder writes version 2.
+//!
+//! bf16 weights halve the bytes of the W matrices (the Hopper ensemble: 3.6 MB → 1.8 MB, which
+//! fits the 2 MiB L2 of the benchmark machine). The cost is precision: each weight carries a
+//! relative rounding error of at most 2⁻⁹ ≈ 0.2 % (8 significant bits); the arithmetic is f32
+//! as for f32 blobs. It is a deployment choice made at export, never the training format.
+//!
 //! Validation: the CRC is checked right after the length fields, so a corrupted blob reports
 //! [`WeightError::BadChecksum`]; the structure errors ([`WeightError::DimensionMismatch`] etc.)
 //! therefore describe blobs that were sealed with a correct CRC but describe an impossible
@@ -53,8 +65,10 @@ use core::fmt;
 
 /// The four magic bytes at the start of every blob.
 pub const MAGIC: [u8; 4] = *b"DMBW";
-/// The format version this crate reads and writes.
-pub const FORMAT_VERSION: u16 = 1;
+/// The format version this crate writes (and the newest it reads).
+pub const FORMAT_VERSION: u16 = 2;
+/// The oldest format version this crate reads (version 1 = version 2 with f32 weights).
+pub const MIN_FORMAT_VERSION: u16 = 1;
 /// Length of the fixed part of the header (before the layer table).
 pub const FIXED_HEADER_LEN: usize = 28;
 /// Bytes per layer-table entry.
@@ -94,6 +108,61 @@ impl NetworkKind {
     }
 }
 
+/// How the W matrices of the dense layers are stored (header byte 23).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+#[repr(u8)]
+pub enum WeightDtype {
+    /// IEEE single precision, 4 bytes per weight (the default; exact).
+    #[default]
+    F32 = 0,
+    /// bfloat16 (the upper 16 bits of an f32), 2 bytes per weight; see the module docs.
+    Bf16 = 1,
+}
+
+impl WeightDtype {
+    /// The type with blob code `code`.
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(Self::F32),
+            1 => Some(Self::Bf16),
+            _ => None,
+        }
+    }
+
+    /// The blob code.
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// Bytes of an `n`-entry W matrix including its padding, or `None` on overflow.
+    pub const fn matrix_bytes(self, n: usize) -> Option<usize> {
+        match self {
+            Self::F32 => n.checked_mul(4),
+            Self::Bf16 => match n.checked_add(n % 2) {
+                Some(m) => m.checked_mul(2),
+                None => None,
+            },
+        }
+    }
+}
+
+/// `x` rounded to bfloat16 (nearest, ties to even), as stored in a bf16 blob. Finite inputs
+/// beyond bf16's range round to ±∞ (the encoder rejects those); NaN stays NaN.
+pub const fn f32_to_bf16(x: f32) -> u16 {
+    let b = x.to_bits();
+    if x.is_nan() {
+        return ((b >> 16) as u16) | 0x0040;
+    }
+    let rounded = b.wrapping_add(0x7FFF + ((b >> 16) & 1));
+    (rounded >> 16) as u16
+}
+
+/// The f32 value of a stored bfloat16 (exact).
+#[inline(always)]
+pub const fn bf16_to_f32(h: u16) -> f32 {
+    f32::from_bits((h as u32) << 16)
+}
+
 /// Everything that can be wrong with a blob (decoder) or with the network handed to the encoder.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[non_exhaustive]
@@ -102,7 +171,7 @@ pub enum WeightError {
     Truncated,
     /// The first four bytes are not [`MAGIC`].
     BadMagic,
-    /// The version field is not [`FORMAT_VERSION`].
+    /// The version field is not in [`MIN_FORMAT_VERSION`]`..=`[`FORMAT_VERSION`].
     UnsupportedVersion(u16),
     /// The kind field is not a known [`NetworkKind`].
     UnknownKind(u16),
@@ -136,6 +205,8 @@ pub enum WeightError {
     BufferTooSmall,
     /// Encoder: a dimension does not fit in u16 or the blob does not fit in u32 bytes.
     TooLarge,
+    /// The weight-type byte (header byte 23, version ≥ 2) is not a known [`WeightDtype`].
+    UnknownWeightDtype(u8),
 }
 
 impl fmt::Display for WeightError {
@@ -158,6 +229,7 @@ impl fmt::Display for WeightError {
             Self::NonFiniteWeight => f.write_str("weight is NaN or infinite"),
             Self::InvalidNormaliser => f.write_str("normaliser std is not strictly positive"),
             Self::BufferTooSmall => f.write_str("output buffer too small"),
+            Self::UnknownWeightDtype(d) => write!(f, "unknown weight type code {d}"),
             Self::TooLarge => f.write_str("network too large for the format"),
         }
     }
@@ -184,6 +256,8 @@ pub struct Header {
     pub n_elites: u16,
     /// Direction code.
     pub direction: u8,
+    /// Storage of the W matrices.
+    pub weight_dtype: WeightDtype,
     /// I.
     pub input_dim: u16,
     /// L.
@@ -205,7 +279,7 @@ pub struct LayerSpec {
 pub struct Layout {
     /// Start of the elite table.
     pub elites_off: usize,
-    /// Start of the f32 payload (a multiple of 4).
+    /// Start of the payload (a multiple of 4).
     pub payload_off: usize,
     /// input_mean (input_std follows after I floats).
     pub input_norm_off: usize,
@@ -222,9 +296,12 @@ pub struct Layout {
     pub total_len: usize,
 }
 
-/// Number of payload floats of a dense layer `in → out` (W then b), or `None` on overflow.
-fn dense_floats(in_dim: usize, out_dim: usize) -> Option<usize> {
-    in_dim.checked_mul(out_dim)?.checked_add(out_dim)
+/// Payload bytes of a dense layer `in → out` (W in `dtype` with its padding, then the f32 bias),
+/// or `None` on overflow.
+pub(crate) fn dense_bytes(dtype: WeightDtype, in_dim: usize, out_dim: usize) -> Option<usize> {
+    dtype
+        .matrix_bytes(in_dim.checked_mul(out_dim)?)?
+        .checked_add(out_dim.checked_mul(4)?)
 }
 
 /// Checks the kind-specific dimension rules and computes the [`Layout`]. `layer(i)` returns the
@@ -278,26 +355,25 @@ pub fn check_structure(
         return Err(dm);
     }
     // Member block size.
-    let mut floats: usize = 0;
+    let mut bytes: usize = 0;
     let mut in_dim = i_dim;
     for l in 0..n_layers {
         let out = usize::from(layer(l).out_dim);
         if out == 0 {
             return Err(dm);
         }
-        floats = floats
-            .checked_add(dense_floats(in_dim, out).ok_or(dm)?)
+        bytes = bytes
+            .checked_add(dense_bytes(header.weight_dtype, in_dim, out).ok_or(dm)?)
             .ok_or(dm)?;
         in_dim = out;
     }
-    let bounds_in_member = floats.checked_mul(4).ok_or(dm)?;
+    let bounds_in_member = bytes;
     let bounds_floats = match header.kind {
         NetworkKind::Ensemble => 2 * t,
         NetworkKind::ReversePolicy => 2 * a,
         _ => 0,
     };
-    floats = floats.checked_add(bounds_floats).ok_or(dm)?;
-    let member_stride = floats.checked_mul(4).ok_or(dm)?;
+    let member_stride = bytes.checked_add(4 * bounds_floats).ok_or(dm)?;
     let extra_floats = match header.kind {
         NetworkKind::Ensemble => 2 * t,
         NetworkKind::TanhGaussianActor => 2 * a,

@@ -4,7 +4,8 @@
 //! * [`format`] — the byte layout (documented there), the error enum and the shared structure
 //!   rules;
 //! * [`encode`] — [`encode::encoded_len`] and [`encode::encode_into`], which the shell's exporter
-//!   calls (it never writes the format by hand);
+//!   calls (it never writes the format by hand), and their `_with` forms that choose the
+//!   [`WeightDtype`] of the W matrices (f32 or bf16);
 //! * [`decode`] — [`decode::BlobView`], an allocation-free parse of a borrowed byte slice of any
 //!   alignment (e.g. `include_bytes!` in flash), which the inference engines are built from.
 
@@ -15,6 +16,9 @@ pub mod format;
 pub use decode::BlobView;
 pub use encode::{
     ActorRef, DenseRef, EnsembleRef, MemberRef, MlpRef, NetworkRef, ReverseRef, encode_into,
-    encoded_len,
+    encode_with_into, encoded_len, encoded_len_with,
 };
-pub use format::{FORMAT_VERSION, MAGIC, NetworkKind, WeightError};
+pub use format::{
+    FORMAT_VERSION, MAGIC, MIN_FORMAT_VERSION, NetworkKind, WeightDtype, WeightError, bf16_to_f32,
+    f32_to_bf16,
+};
