@@ -166,6 +166,24 @@ fn ensemble_fixtures() {
     );
 }
 
+/// bf16 W matrices (the Python generator rounds them itself): the core reproduces the float64
+/// forward pass of the rounded weights to the same 1e-6, and the blob is about half the size.
+#[test]
+fn ensemble_bf16_fixture() {
+    let blob = include_bytes!("../../fixtures/core/ensemble_fwd_bf16.bin");
+    let view = dembpo_core::weights::BlobView::<4>::parse(blob).unwrap();
+    assert_eq!(
+        view.header().weight_dtype,
+        dembpo_core::weights::WeightDtype::Bf16
+    );
+    assert!(blob.len() < include_bytes!("../../fixtures/core/ensemble_fwd.bin").len() * 6 / 10);
+    check_ensemble(
+        blob,
+        include_str!("../../fixtures/core/ensemble_fwd_bf16.expected.txt"),
+        Direction::Forward,
+    );
+}
+
 #[test]
 fn ensemble_step_samples_around_the_destandardised_mean() {
     use dembpo_core::EliteChoice;
