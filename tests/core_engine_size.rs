@@ -29,6 +29,15 @@ fn hopper_preset_engine_sizes() {
         ens_engine + actor_engine,
         ens_blob.len() + actor_blob.len()
     );
+    let ens_bf16 = hopper_ensemble_blob_with(1, dembpo_core::weights::WeightDtype::Bf16);
+    println!(
+        "  ensemble blob with bf16 weights: {} bytes (flash)",
+        ens_bf16.len()
+    );
+    // Every W entry shrinks from 4 to 2 bytes (all counts even: no padding).
+    let weights = 7 * (14 * 200 + 3 * 200 * 200 + 200 * 24);
+    assert_eq!(ens_blob.len() - ens_bf16.len(), 2 * weights);
+    assert!(HopperEnsemble::from_blob(&ens_bf16).is_ok());
     // The blob is exactly header + f32 payload + CRC: 7·(14·200+200 + 3·(200·200+200)
     // + 200·24+24 + 2·12) + 2·14 + 2·12 floats.
     let floats = 7 * (14 * 200 + 200 + 3 * (200 * 200 + 200) + 200 * 24 + 24 + 24) + 28 + 24;
