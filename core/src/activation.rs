@@ -62,15 +62,15 @@ pub fn relu(x: f32) -> f32 {
     if x > 0.0 || x.is_nan() { x } else { 0.0 }
 }
 
-/// Logistic sigmoid `1 / (1 + e^{−x})`, evaluated without overflow for large |x|.
+/// Logistic sigmoid `1 / (1 + e^{−x})`, evaluated without overflow for large |x|:
+/// with `e = e^{−|x|}`, `1 / (1 + e)` for `x ≥ 0` and `e / (1 + e)` below. Both sides share `e`,
+/// so the sign only selects the numerator (no data-dependent branch, which mispredicts on the
+/// mixed-sign pre-activations of a hidden layer).
 #[inline]
 pub fn sigmoid(x: f32) -> f32 {
-    if x >= 0.0 {
-        1.0 / (1.0 + libm::expf(-x))
-    } else {
-        let e = libm::expf(x);
-        e / (1.0 + e)
-    }
+    let e = libm::expf(-libm::fabsf(x));
+    let num = if x >= 0.0 { 1.0 } else { e };
+    num / (1.0 + e)
 }
 
 /// SiLU `x · sigmoid(x)`.
@@ -118,6 +118,37 @@ mod tests {
         let tiny = softplus(-50.0);
         assert!(tiny > 0.0 && (tiny - libm::expf(-50.0)).abs() / tiny < 1e-5);
         assert!(softplus(1e30).is_finite());
+    }
+
+    #[test]
+    fn sigmoid_matches_the_two_sided_formula_bit_for_bit() {
+        let two_sided = |x: f32| {
+            if x >= 0.0 {
+                1.0 / (1.0 + libm::expf(-x))
+            } else {
+                let e = libm::expf(x);
+                e / (1.0 + e)
+            }
+        };
+        let specials = [
+            0.0,
+            -0.0,
+            1e-30,
+            -1e-30,
+            88.0,
+            -88.0,
+            104.0,
+            -104.0,
+            f32::INFINITY,
+        ];
+        for x in specials
+            .into_iter()
+            .chain((0..20_000).map(|i| (i as f32 - 10_000.0) * 0.013))
+        {
+            assert_eq!(sigmoid(x).to_bits(), two_sided(x).to_bits(), "x = {x}");
+            assert_eq!(sigmoid(-x).to_bits(), two_sided(-x).to_bits(), "x = {}", -x);
+        }
+        assert!(sigmoid(f32::NAN).is_nan());
     }
 
     #[test]
