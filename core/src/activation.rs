@@ -1,5 +1,6 @@
 //! Element-wise activations and the scalar functions the shell shares with the core
-//! (softplus, SiLU), so that training and deployment evaluate the same math.
+//! (softplus, SiLU), so that training and deployment evaluate the same math. Sigmoid and SiLU use
+//! a branch-free `exp` ([`sigmoid`]) that vectorises; softplus and tanh use `libm`.
 
 /// Activation applied after a dense layer. The numeric code is the byte stored in the weight blob
 /// (see [`crate::weights::format`]); codes are stable across format versions.
@@ -62,15 +63,48 @@ pub fn relu(x: f32) -> f32 {
     if x > 0.0 || x.is_nan() { x } else { 0.0 }
 }
 
-/// Logistic sigmoid `1 / (1 + e^{−x})`, evaluated without overflow for large |x|:
-/// with `e = e^{−|x|}`, `1 / (1 + e)` for `x ≥ 0` and `e / (1 + e)` below. Both sides share `e`,
-/// so the sign only selects the numerator (no data-dependent branch, which mispredicts on the
-/// mixed-sign pre-activations of a hidden layer).
+/// `e^x` for `x` clamped to [−87, 88] (so `2ⁿ` stays a normal f32), ≈1 ulp: Cody–Waite
+/// reduction `x = n·ln2 + r`, then the Cephes `expf` minimax polynomial on |r| ≤ ln2/2
+/// (Moshier, Cephes Math Library, `expf.c`). Branch-free, so slice loops over it vectorise.
+/// The shell's batched kernels (`shell/src/nn/vmath.rs`) evaluate the same expression, so
+/// training and deployment compute identical SiLU values.
+#[inline(always)]
+fn exp_clamped(x: f32) -> f32 {
+    const LOG2E: f32 = core::f32::consts::LOG2_E;
+    // ln 2 split so that n·LN2_HI is exact (Cephes `expf.c` C1, C2)
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // 1.5·2²³: adding it rounds to the nearest integer in the mantissa
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.0);
+    let t = x * LOG2E + ROUND;
+    let n = t - ROUND;
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let mut p = 1.987_569_1e-4_f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 0.5;
+    let er = p * r * r + r + 1.0;
+    // t's mantissa holds ROUND + n exactly, so n is a difference of bit patterns;
+    // n ∈ [−126, 127] makes the biased exponent n + 127 lie in [1, 254]
+    let n_int = t.to_bits().wrapping_sub(ROUND.to_bits());
+    let scale = f32::from_bits(n_int.wrapping_add(127) << 23);
+    er * scale
+}
+
+/// Below this, σ(x) < 1.7e-38 is flushed to 0, so that `silu(x) = x·σ(x)` is 0 for huge negative
+/// `x` instead of `x·e^{−87}`.
+const SIGMOID_ZERO_BELOW: f32 = -87.0;
+
+/// Logistic sigmoid `1 / (1 + e^{−x})` (a few ulp from the exact value; 0 below −87, 1 for large
+/// `x`, NaN for NaN). Branch-free: slices of it vectorise and mixed-sign inputs cost no
+/// mispredictions.
 #[inline]
 pub fn sigmoid(x: f32) -> f32 {
-    let e = libm::expf(-libm::fabsf(x));
-    let num = if x >= 0.0 { 1.0 } else { e };
-    num / (1.0 + e)
+    let s = 1.0 / (1.0 + exp_clamped(-x));
+    if x < SIGMOID_ZERO_BELOW { 0.0 } else { s }
 }
 
 /// SiLU `x · sigmoid(x)`.
@@ -121,34 +155,24 @@ mod tests {
     }
 
     #[test]
-    fn sigmoid_matches_the_two_sided_formula_bit_for_bit() {
-        let two_sided = |x: f32| {
-            if x >= 0.0 {
-                1.0 / (1.0 + libm::expf(-x))
-            } else {
-                let e = libm::expf(x);
-                e / (1.0 + e)
-            }
-        };
-        let specials = [
-            0.0,
-            -0.0,
-            1e-30,
-            -1e-30,
-            88.0,
-            -88.0,
-            104.0,
-            -104.0,
-            f32::INFINITY,
-        ];
-        for x in specials
-            .into_iter()
-            .chain((0..20_000).map(|i| (i as f32 - 10_000.0) * 0.013))
-        {
-            assert_eq!(sigmoid(x).to_bits(), two_sided(x).to_bits(), "x = {x}");
-            assert_eq!(sigmoid(-x).to_bits(), two_sided(-x).to_bits(), "x = {}", -x);
+    fn sigmoid_is_within_a_few_ulp_of_the_exact_value() {
+        let mut worst = 0.0f64;
+        // [−87, 100]; below −87 σ is flushed to 0 (checked after the loop).
+        for i in -173_990..=200_000 {
+            let x = i as f32 * 5e-4;
+            let exact = 1.0 / (1.0 + libm::exp(-f64::from(x)));
+            let got = f64::from(sigmoid(x));
+            worst = worst.max((got - exact).abs() / exact);
         }
+        // f32 ulp = 2^-23 ≈ 1.2e-7 relative.
+        assert!(worst < 4e-7, "worst relative error {worst:e}");
+        assert_eq!(sigmoid(-88.0), 0.0);
+        assert_eq!(sigmoid(-1e30), 0.0);
+        assert_eq!(sigmoid(100.0), 1.0);
+        assert_eq!(sigmoid(f32::INFINITY), 1.0);
+        assert_eq!(sigmoid(0.0), 0.5);
         assert!(sigmoid(f32::NAN).is_nan());
+        assert!((sigmoid(-80.0) - libm::expf(-80.0)).abs() / libm::expf(-80.0) < 1e-5);
     }
 
     #[test]
