@@ -46,7 +46,9 @@ pub const DEMBPO_E_MEMBER: c_int = -4;
 /// A standard deviation is negative or NaN.
 pub const DEMBPO_E_INVALID_STD: c_int = -5;
 
-/// Status code of a blob error: `-10 - k` for the k-th [`WeightError`] variant.
+/// Status code of a blob error: `-10 - k` for the k-th [`WeightError`] variant up to
+/// `InvalidNormaliser` (-23); the encoder-only variants share -24 and the weight-type error of
+/// format version 2 is -25 (`DEMBPO_E_WEIGHT_TYPE`).
 pub fn weight_error_code(e: WeightError) -> c_int {
     match e {
         WeightError::Truncated => -10,
