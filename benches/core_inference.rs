@@ -11,12 +11,27 @@ use dembpo_core::EliteChoice;
 use dembpo_core::weights::WeightDtype;
 use rand::SeedableRng;
 
-/// On-CPU nanoseconds of the current thread (first field of /proc/thread-self/schedstat), so
-/// the per-call cost can be read even when other jobs share the 2 cores (criterion's wall
-/// times then include time the thread spent waiting for a core).
+/// On-CPU nanoseconds of the current thread (`CLOCK_THREAD_CPUTIME_ID`, exact at every read,
+/// unlike /proc's schedstat, which advances at scheduler ticks), so the per-call cost can be read
+/// even when other jobs share the 2 cores (criterion's wall times then include time the thread
+/// spent waiting for a core).
 fn thread_cpu_ns() -> Option<u64> {
-    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    s.split_whitespace().next()?.parse().ok()
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid out-pointer; CLOCK_THREAD_CPUTIME_ID is always supported on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    (rc == 0).then(|| ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
+}
+
+/// Criterion's `iter_custom` body: `iters` runs of `f` timed in thread CPU time.
+fn cpu_time(iters: u64, mut f: impl FnMut()) -> std::time::Duration {
+    let start = thread_cpu_ns().unwrap_or(0);
+    for _ in 0..iters {
+        f();
+    }
+    std::time::Duration::from_nanos(thread_cpu_ns().unwrap_or(0).saturating_sub(start))
 }
 
 /// Median over 7 rounds of on-CPU µs per call of `f`.
@@ -93,6 +108,32 @@ fn bench(c: &mut Criterion) {
             black_box(&means);
         })
     });
+    // The two bar workloads again, timed in thread CPU time (not inflated by waiting for a core).
+    c.bench_function(
+        "core/ensemble_all_7_members_cpu (f32, thread CPU time)",
+        |b| {
+            b.iter_custom(|iters| {
+                cpu_time(iters, || {
+                    ens.all_members_into(black_box(&s), black_box(&a), &mut means, &mut logvars)
+                        .unwrap();
+                    black_box(&means);
+                })
+            })
+        },
+    );
+    c.bench_function(
+        "core/ensemble_all_7_members_bf16_cpu (thread CPU time)",
+        |b| {
+            b.iter_custom(|iters| {
+                cpu_time(iters, || {
+                    ens_bf16
+                        .all_members_into(black_box(&s), black_box(&a), &mut means, &mut logvars)
+                        .unwrap();
+                    black_box(&means);
+                })
+            })
+        },
+    );
     c.bench_function("core/ensemble_step_one_elite (Hopper)", |b| {
         let (mut next, mut r) = ([0.0f32; HOPPER_S], 0.0f32);
         b.iter(|| {
@@ -124,6 +165,17 @@ fn bench(c: &mut Criterion) {
                 .act_deterministic_into(black_box(&s), &mut act)
                 .unwrap();
             black_box(&act);
+        })
+    });
+    c.bench_function("core/actor_deterministic_cpu (thread CPU time)", |b| {
+        let mut act = [0.0f32; HOPPER_A];
+        b.iter_custom(|iters| {
+            cpu_time(iters, || {
+                actor
+                    .act_deterministic_into(black_box(&s), &mut act)
+                    .unwrap();
+                black_box(&act);
+            })
         })
     });
     c.bench_function("core/actor_sample (Hopper)", |b| {
