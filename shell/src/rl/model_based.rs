@@ -230,6 +230,15 @@ impl ModelBasedConfig {
     /// the most transitions one start state can give at the largest horizon (DESIGN §1.1).
     pub fn pool_capacity(&self) -> Result<usize, ConfigError> {
         let h = self.horizon_schedule()?.max_horizon();
+        self.pool_window(h)
+    }
+
+    /// The model pool's size at horizon `h` (DESIGN §1.1: `retain_epochs × epoch_length /
+    /// model_train_freq × rollout_batch × h` transitions, per start state the most the rollout
+    /// mode keeps): MBPO resizes its pool to this whenever the horizon changes, keeping the
+    /// newest samples. The memory is allocated once at the longest horizon
+    /// ([`Self::pool_capacity`]) and sampling is limited to this window ([`Pool::set_window`]).
+    pub fn pool_window(&self, h: u32) -> Result<usize, ConfigError> {
         let per_start = u64::from(self.mode(h, 0.0).max_transitions());
         let rounds =
             (self.retain_epochs * self.epoch_length).div_ceil(self.model_train_freq.max(1));
@@ -700,10 +709,9 @@ impl ModelBasedLearner {
         let mut out = Vec::with_capacity(n * (o + a));
         let from_model = if replay.model().is_empty() { 0 } else { n / 2 };
         for _ in 0..from_model {
-            let t = replay.model().get(dembpo_core::random::uniform_index(
-                &mut self.model_rng,
-                replay.model().len(),
-            ));
+            let t = replay
+                .model()
+                .get(replay.model().sample_index(&mut self.model_rng));
             out.extend_from_slice(if dir == Direction::Forward {
                 t.obs
             } else {
@@ -873,6 +881,10 @@ impl ModelBasedLearner {
         };
         let mode = self.cfg.mode(h, epsilon);
         let n = self.cfg.rollout_batch;
+        // NOTE: the pool is as large as this horizon needs (MBPO's reallocation): older
+        // imagined transitions beyond it are no longer drawn.
+        let window = self.cfg.pool_window(h)?;
+        replay.model_mut().set_window(window);
         let starts = self.uniform_starts(replay.real(), n);
         let backward_starts = match self.cfg.rollout {
             RolloutKind::Bidirectional => {
@@ -939,8 +951,8 @@ impl ModelBasedLearner {
             return Err(e.into());
         }
         // Interleaved per round in the pool; the FIFO bookkeeping only needs the counts.
-        self.pool_dirs.push(counts[0], false, self.pool_capacity);
-        self.pool_dirs.push(counts[1], true, self.pool_capacity);
+        self.pool_dirs.push(counts[0], false, window);
+        self.pool_dirs.push(counts[1], true, window);
         let paths = self.round_buffers.paths();
         let per_dir = |d: Direction| {
             let (mut k, mut len, mut err) = (0usize, 0u64, 0.0f64);
@@ -1008,7 +1020,7 @@ impl ModelBasedLearner {
             Cell::Float(bwd_err),
             Cell::Int(stats.terminal),
             Cell::Float(counts[1] as f64 / total),
-            Cell::Int(replay.model().len() as u64),
+            Cell::Int(replay.model().window_len() as u64),
             Cell::Float(self.pool_dirs.backward_fraction()),
             Cell::Int(clipped),
         ];
@@ -1262,6 +1274,9 @@ mod tests {
             ..ModelBasedConfig::default()
         };
         assert_eq!(cfg.pool_capacity().unwrap(), 6_000_000);
+        // at horizon 1 (Hopper's first 20 epochs) MBPO's pool holds 4 rounds of 100 000
+        assert_eq!(cfg.pool_window(1).unwrap(), 400_000);
+        assert_eq!(cfg.pool_window(15).unwrap(), 6_000_000);
         let bi = ModelBasedConfig {
             rollout: RolloutKind::Bidirectional,
             backward_horizon: Some(5),

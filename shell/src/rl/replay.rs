@@ -58,6 +58,9 @@ pub struct Pool {
     len: usize,
     /// Where the next transition goes.
     head: usize,
+    /// Sampling reads the newest `window` transitions only (the capacity unless
+    /// [`Pool::set_window`] lowered it).
+    window: usize,
     obs: Vec<f32>,
     action: Vec<f32>,
     reward: Vec<f32>,
@@ -73,6 +76,7 @@ impl Pool {
             capacity,
             len: 0,
             head: 0,
+            window: capacity,
             obs: vec![0.0; capacity * dims.obs],
             action: vec![0.0; capacity * dims.act],
             reward: vec![0.0; capacity],
@@ -98,6 +102,31 @@ impl Pool {
     }
     pub fn is_empty(&self) -> bool {
         self.len == 0
+    }
+
+    /// Lets sampling see only the newest `window` transitions (at most the capacity). MBPO
+    /// sizes its model pool for the current rollout horizon and keeps the newest samples when it
+    /// resizes; this is the same without reallocating: the memory stays sized for the longest
+    /// horizon, older transitions beyond the window are never drawn and are overwritten in turn.
+    pub fn set_window(&mut self, window: usize) {
+        self.window = window.min(self.capacity);
+    }
+
+    /// Transitions sampling can draw: `min(len, window)`.
+    pub fn window_len(&self) -> usize {
+        self.len.min(self.window)
+    }
+
+    /// A uniform draw over the window, as a storage slot for [`Pool::get`]. When the window holds
+    /// the whole pool the draw is the slot itself (so an unwindowed pool samples exactly as it
+    /// always did); otherwise it counts back from the newest transition.
+    pub fn sample_index<R: RngCore + ?Sized>(&self, rng: &mut R) -> usize {
+        let k = uniform_index(rng, self.window_len());
+        if self.window >= self.len {
+            k
+        } else {
+            (self.head + self.capacity - self.window + k) % self.capacity
+        }
     }
 
     /// Empties the pool (keeps its memory).
@@ -222,7 +251,7 @@ impl Pool {
         self.check("batch observation width", o, batch.dims.obs)?;
         self.check("batch action width", a, batch.dims.act)?;
         for r in start..start + rows {
-            let i = uniform_index(rng, self.len);
+            let i = self.sample_index(rng);
             batch.obs[r * o..(r + 1) * o].copy_from_slice(&self.obs[i * o..(i + 1) * o]);
             batch.action[r * a..(r + 1) * a].copy_from_slice(&self.action[i * a..(i + 1) * a]);
             batch.reward[r] = self.reward[i];
@@ -372,6 +401,7 @@ impl crate::checkpoint::Persist for Pool {
         w.usize("capacity", self.capacity);
         w.usize("len", n);
         w.usize("head", self.head);
+        w.usize("window", self.window);
         w.f32s("obs", &self.obs[..n * o]);
         w.f32s("action", &self.action[..n * a]);
         w.f32s("reward", &self.reward[..n]);
@@ -392,6 +422,14 @@ impl crate::checkpoint::Persist for Pool {
             });
         }
         let (len, head) = (r.usize("len")?, r.usize("head")?);
+        let window = r.usize("window")?;
+        if window > capacity {
+            return Err(CheckpointError::Invalid {
+                name: "window".into(),
+                reason: format!("{window} exceeds the capacity {capacity}"),
+            });
+        }
+        self.window = window;
         if len > capacity || head >= capacity.max(1) || (len < capacity && head != len) {
             return Err(CheckpointError::Invalid {
                 name: "len/head".into(),
@@ -429,6 +467,34 @@ mod tests {
             terminated,
         })
         .unwrap();
+    }
+
+    #[test]
+    fn a_window_samples_only_the_newest_transitions() {
+        let dims = TransitionDims { obs: 2, act: 1 };
+        let mut pool = Pool::new(dims, 10);
+        for k in 0..14 {
+            push(&mut pool, k as f32, false);
+        }
+        // full ring of 4..=13, next slot 4; a window of 3 sees 11, 12, 13 only
+        pool.set_window(3);
+        assert_eq!(pool.window_len(), 3);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+        let mut seen = std::collections::BTreeSet::new();
+        for _ in 0..300 {
+            let t = pool.get(pool.sample_index(&mut rng));
+            seen.insert(t.reward as i32);
+        }
+        assert_eq!(seen.into_iter().collect::<Vec<_>>(), vec![11, 12, 13]);
+        // a window as large as the pool draws exactly as an unwindowed pool
+        pool.set_window(100);
+        let (mut a, mut b) = (
+            Xoshiro256PlusPlus::seed_from_u64(9),
+            Xoshiro256PlusPlus::seed_from_u64(9),
+        );
+        for _ in 0..50 {
+            assert_eq!(pool.sample_index(&mut a), uniform_index(&mut b, 10));
+        }
     }
 
     #[test]
