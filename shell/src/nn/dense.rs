@@ -23,7 +23,7 @@ pub enum InputLayout {
 }
 
 impl InputLayout {
-    fn member_input<T>(self, x: &[T], member: usize, rows: usize) -> &[T] {
+    pub(crate) fn member_input<T>(self, x: &[T], member: usize, rows: usize) -> &[T] {
         match self {
             Self::PerMember => &x[member * rows..(member + 1) * rows],
             Self::Shared => &x[..rows],

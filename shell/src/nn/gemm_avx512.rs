@@ -91,6 +91,11 @@ struct Problem {
 unsafe impl Sync for Problem {}
 
 impl Problem {
+    /// The shared packing buffer (a method, so that closures capture the whole `Sync` value).
+    fn packed_buffer(&self) -> *mut f32 {
+        self.packed
+    }
+
     /// Packs panel `p` of B (`k × 32`, zero-padded past `n`).
     ///
     /// # Safety
@@ -362,40 +367,67 @@ impl Avx512Gemm {
         } else {
             1
         };
-        let share = |t: usize| {
-            // SAFETY: shapes were checked above and the views are in bounds; each thread packs
-            // its own panels, then (after the pool call returns) computes its own tiles.
-            for p in (t..panels).step_by(threads) {
+        if threads == 1 {
+            // SAFETY: shapes were checked above and the views are in bounds; AVX-512F was
+            // detected in `new`.
+            for p in 0..panels {
                 unsafe { pr.pack_panel(p) };
             }
-        };
-        let compute = |t: usize| {
-            // rows split in MR-aligned halves, or panels split when there are few rows
-            let (rows, cols) = if m >= threads * 4 * MR || panels < threads {
-                let per = m.div_ceil(threads).div_ceil(MR) * MR;
-                ((t * per).min(m)..((t + 1) * per).min(m), 0..panels)
-            } else {
-                let per = panels.div_ceil(threads);
-                (0..m, (t * per).min(panels)..((t + 1) * per).min(panels))
-            };
-            // SAFETY: as above, with all panels packed; AVX-512F was detected in `new`.
             #[cfg(target_arch = "x86_64")]
             unsafe {
-                pr.tiles(rows, cols)
+                pr.tiles(0..m, 0..panels)
             };
-        };
-        if threads == 1 {
-            share(0);
-            compute(0);
-        } else {
+            return;
+        }
+        // One pool call per product: either every thread packs and computes its own panels
+        // (all rows), or — when there are too few panels to share evenly — every thread packs
+        // all panels into its own buffer and computes its own MR-aligned block of rows. Each
+        // element of C is computed the same way whatever the split.
+        let split_panels = panels >= threads && (panels % threads == 0 || panels >= 4 * threads);
+        if split_panels {
+            let per = panels.div_ceil(threads);
             self.pool.run(&|t| {
-                if t < threads {
-                    share(t)
+                if t >= threads {
+                    return;
                 }
+                let mine = (t * per).min(panels)..((t + 1) * per).min(panels);
+                // SAFETY: as above; thread t packs and reads only its own panels of the shared
+                // buffer, and writes only their columns of C.
+                for p in mine.clone() {
+                    unsafe { pr.pack_panel(p) };
+                }
+                #[cfg(target_arch = "x86_64")]
+                unsafe {
+                    pr.tiles(0..m, mine)
+                };
             });
+        } else {
+            let per = m.div_ceil(threads).div_ceil(MR) * MR;
             self.pool.run(&|t| {
-                if t < threads {
-                    compute(t)
+                let rows = (t * per).min(m)..((t + 1) * per).min(m);
+                if t >= threads || rows.is_empty() {
+                    return;
+                }
+                let run = |buf: *mut f32| {
+                    let mine = Problem { packed: buf, ..pr };
+                    // SAFETY: as above; `buf` is this thread's own buffer of `need` floats, and
+                    // the thread writes only its own rows of C.
+                    for p in 0..panels {
+                        unsafe { mine.pack_panel(p) };
+                    }
+                    #[cfg(target_arch = "x86_64")]
+                    unsafe {
+                        mine.tiles(rows.clone(), 0..panels)
+                    };
+                };
+                if t == 0 {
+                    run(pr.packed_buffer());
+                } else {
+                    let mut own = self.packed[t].lock().expect("GEMM packing buffer");
+                    if own.len() < need {
+                        own.resize(need, 0.0);
+                    }
+                    run(own.as_mut_ptr());
                 }
             });
         }

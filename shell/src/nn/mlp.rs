@@ -334,7 +334,6 @@ impl<T: Scalar> Mlp<T> {
     /// thread, all its layers, single-threaded GEMMs) rather than splitting every product.
     fn members_in_parallel(&self) -> bool {
         self.spec.members > 1
-            && self.spec.input_layout == InputLayout::PerMember
             && self.gemm.shares() > 1
             && self.layers.len() <= MAX_PARALLEL_LAYERS
     }
@@ -346,6 +345,7 @@ impl<T: Scalar> Mlp<T> {
         let outputs = RawLayers::new(&mut ws.outputs);
         let aux = RawLayers::new(&mut ws.aux);
         let (members, shares) = (self.spec.members, self.gemm.shares());
+        let layout = self.spec.input_layout;
         self.gemm.for_each_share(&|share, gemm| {
             for e in (share..members).step_by(shares) {
                 for (l, layer) in self.layers.iter().enumerate() {
@@ -354,7 +354,7 @@ impl<T: Scalar> Mlp<T> {
                     // SAFETY: member e's stripes are touched by this share alone.
                     let (x_l, y, a) = unsafe {
                         let x_l: &[T] = if l == 0 {
-                            &inputs[e * batch * inp..(e + 1) * batch * inp]
+                            layout.member_input(inputs, e, batch * inp)
                         } else {
                             outputs.stripe(l - 1, e * batch * inp..(e + 1) * batch * inp)
                         };
@@ -373,11 +373,15 @@ impl<T: Scalar> Mlp<T> {
     }
 
     /// [`Mlp::backward_with_workspace`] with members dealt round-robin to the shares; member `e`
-    /// uses the fixed stripe `e·B·widest..` of the two gradient buffers.
+    /// uses the fixed stripe `e·B·widest..` of the two gradient buffers. With a shared input,
+    /// each member leaves its input gradient in the stripe of the buffer its first layer does
+    /// not read, and the stripes are summed afterwards in member order — the order, and so the
+    /// rounding, of the sequential pass (which accumulates member after member with β = 1).
     fn backward_members_in_parallel(&mut self, dy: &[T], ws: &mut MlpWorkspace<T>, what: Backward) {
         let batch = ws.batch;
         let widest = ws.grad.len() / (self.spec.members * ws.capacity).max(1);
         let (members, shares) = (self.spec.members, self.gemm.shares());
+        let shared = self.spec.input_layout == InputLayout::Shared;
         let outw = self.spec.outputs;
         let inputs = &ws.input[..ws.input_len];
         let outputs = &ws.outputs;
@@ -421,10 +425,12 @@ impl<T: Scalar> Mlp<T> {
                         a,
                     );
                     let x_stripe = e * batch * inp..(e + 1) * batch * inp;
-                    let x_l = if l == 0 {
-                        &inputs[x_stripe.clone()]
-                    } else {
+                    let x_l = if l > 0 {
                         &outputs[l - 1][x_stripe.clone()]
+                    } else if shared {
+                        &inputs[..batch * inp]
+                    } else {
+                        &inputs[x_stripe.clone()]
                     };
                     let grads = what.params.then(|| unsafe {
                         (
@@ -432,11 +438,11 @@ impl<T: Scalar> Mlp<T> {
                             param_grads.range_mut(layer.bias().member_range(e)),
                         )
                     });
-                    let dx = if l == 0 {
+                    let dx = if l > 0 || (shared && what.input) {
+                        Some(&mut next[..batch * inp])
+                    } else {
                         what.input
                             .then(|| unsafe { input_grad.range_mut(x_stripe) })
-                    } else {
-                        Some(&mut next[..batch * inp])
                     };
                     layer.backward_member(
                         gemm,
@@ -450,6 +456,24 @@ impl<T: Scalar> Mlp<T> {
                 }
             }
         });
+        if shared && what.input {
+            // after the last swap, member e's input gradient is in `cur`'s stripe: the buffer
+            // that was `next` at layer 0 (`grad` when the layer count is even)
+            let n = batch * self.spec.inputs;
+            let stripes = if self.layers.len().is_multiple_of(2) {
+                &ws.grad
+            } else {
+                &ws.grad_next
+            };
+            let dx = &mut ws.input_grad[..n];
+            dx.copy_from_slice(&stripes[..n]);
+            for e in 1..members {
+                let start = e * batch * widest;
+                for (d, s) in dx.iter_mut().zip(&stripes[start..start + n]) {
+                    *d += *s;
+                }
+            }
+        }
     }
 
     /// Inference: writes the outputs of `x` into `out` (`[E][B][out]`) without keeping
@@ -502,7 +526,18 @@ impl<T: Scalar> Mlp<T> {
                 "prediction workspace built for fewer threads",
             ));
         }
-        let chunk = ws.rows;
+        let mut chunk = ws.rows;
+        if shares > 1 && self.spec.members * batch.div_ceil(chunk) < shares {
+            // fewer chunks than threads (the actor on one batch): split the rows instead, as
+            // long as every share gets a worthwhile block; rows are independent, so the
+            // outputs do not depend on the split
+            let per_share = batch
+                .div_ceil(shares.div_ceil(self.spec.members))
+                .next_multiple_of(MIN_SPLIT_ROWS);
+            if per_share < batch {
+                chunk = per_share;
+            }
+        }
         let per_member = batch.div_ceil(chunk);
         let tasks = self.spec.members * per_member;
         let bufs = Disjoint::new(&mut ws.shares[..]);
@@ -566,6 +601,11 @@ impl<T: Scalar> Mlp<T> {
 /// A task of [`Mlp::for_each_chunk`]: `(member, rows, buffers, gemm)`.
 pub(crate) type ChunkTask<'a, T> =
     dyn Fn(usize, std::ops::Range<usize>, &mut PingPong<T>, &dyn Gemm<T>) + Sync + 'a;
+
+/// Smallest row block [`Mlp::for_each_chunk`] gives a share when it splits a small batch over the
+/// threads (a multiple of the GEMM's 8-row micro-tile; 32 rows of a 256-wide network are ~2 M
+/// multiply-adds, well above the ~1–5 µs a worker's wake-up costs).
+const MIN_SPLIT_ROWS: usize = 32;
 
 /// Most layers whose buffers the member-parallel training passes address (on the stack).
 const MAX_PARALLEL_LAYERS: usize = 16;
