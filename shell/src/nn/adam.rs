@@ -14,7 +14,10 @@
 //! Clipping (off by default) scales all gradients by `max_norm / (‖g‖₂ + 1e-6)` when that is
 //! below 1, before decay, as `torch.nn.utils.clip_grad_norm_` followed by `optimizer.step()`.
 
+use super::disjoint::Disjoint;
 use super::error::NnError;
+use super::gemm::Gemm;
+use super::par::for_each_block;
 use super::params::Params;
 use super::scalar::{Scalar, sum_squares};
 
@@ -136,6 +139,12 @@ impl<T: Scalar> Adam<T> {
     /// unchanged; zero them before the next backward pass). Returns the gradient norm before
     /// clipping. Allocation-free.
     pub fn step(&mut self, params: &mut Params<T>) -> Result<f64, NnError> {
+        self.step_on(params, &super::gemm::ReferenceGemm)
+    }
+
+    /// [`Adam::step`] with the element-wise update spread over `gemm`'s threads
+    /// ([`for_each_block`]); the result is the same bit for bit.
+    pub fn step_on(&mut self, params: &mut Params<T>, gemm: &dyn Gemm<T>) -> Result<f64, NnError> {
         if params.len() != self.state.m.len() {
             return Err(NnError::Layout(
                 "optimizer built for another parameter store",
@@ -161,25 +170,42 @@ impl<T: Scalar> Adam<T> {
             T::from_f64(1.0 - c.beta2),
         );
         let eps = T::from_f64(c.eps);
-        let mut start = 0;
-        for &(end, decay) in &self.decay {
-            let range = start..end;
-            start = end;
-            let theta = &mut values[range.clone()];
-            let g = &grads[range.clone()];
-            let m = &mut self.state.m[range.clone()];
-            let v = &mut self.state.v[range];
-            let k = AdamKernel {
-                decay,
-                b1c,
-                b2,
-                b2c,
-                step_size,
-                bc2_sqrt,
-                eps,
-            };
-            k.run(theta, g, m, v);
-        }
+        let k = AdamKernel {
+            decay: T::ZERO,
+            b1c,
+            b2,
+            b2c,
+            step_size,
+            bc2_sqrt,
+            eps,
+        };
+        let grads: &[T] = grads;
+        let (theta, m, v) = (
+            Disjoint::new(values),
+            Disjoint::new(&mut self.state.m[..]),
+            Disjoint::new(&mut self.state.v[..]),
+        );
+        let decay = &self.decay;
+        for_each_block(gemm, grads.len(), &|block| {
+            // each tensor's part of this block, with the tensor's decay
+            let mut start = 0;
+            for &(end, decay) in decay {
+                let range = start.max(block.start)..end.min(block.end);
+                start = end;
+                if range.is_empty() {
+                    continue;
+                }
+                // SAFETY: blocks are disjoint, and so are these sub-ranges of one block.
+                let (theta, m, v) = unsafe {
+                    (
+                        theta.range_mut(range.clone()),
+                        m.range_mut(range.clone()),
+                        v.range_mut(range.clone()),
+                    )
+                };
+                AdamKernel { decay, ..k }.run(theta, &grads[range], m, v);
+            }
+        });
         Ok(norm)
     }
 }

@@ -22,6 +22,7 @@ pub mod gemm_avx512;
 pub mod init;
 pub mod loss;
 pub mod mlp;
+pub mod par;
 pub mod params;
 pub mod pool;
 pub mod scalar;

@@ -2,7 +2,10 @@
 //! buffers, cut into named tensors. Adam, gradient clipping, Polyak averaging and snapshots are
 //! then single passes over a slice, and a member of an ensemble is a fixed stripe of every tensor.
 
+use super::disjoint::Disjoint;
 use super::error::NnError;
+use super::gemm::{Gemm, ReferenceGemm};
+use super::par::for_each_block;
 use super::scalar::{Scalar, sum_squares};
 
 /// Where one tensor lives in a [`Params`] store.
@@ -134,6 +137,15 @@ impl<T: Scalar> Params<T> {
         self.grads.fill(T::ZERO);
     }
 
+    /// [`Params::zero_grad`] spread over `gemm`'s threads.
+    pub fn zero_grad_on(&mut self, gemm: &dyn Gemm<T>) {
+        let grads = Disjoint::new(&mut self.grads[..]);
+        // SAFETY: the blocks of `for_each_block` are disjoint.
+        for_each_block(gemm, self.values.len(), &|r| unsafe {
+            grads.range_mut(r).fill(T::ZERO)
+        });
+    }
+
     /// `Σ_tensors weight_decay/2 · Σ w²`: the L2 term the optimizer's coupled decay minimises
     /// (for reporting the full loss; the gradient is applied by [`super::adam::Adam`]).
     pub fn weight_decay_loss(&self) -> f64 {
@@ -181,11 +193,27 @@ impl<T: Scalar> Params<T> {
     /// Polyak averaging towards `online`: `self ← (1 − τ)·self + τ·online` (SAC's target
     /// networks, τ = 5e-3 in Haarnoja et al. 2018, Table 1). Allocation-free.
     pub fn polyak_update_from(&mut self, online: &Self, tau: T) -> Result<(), NnError> {
+        self.polyak_update_from_on(online, tau, &ReferenceGemm)
+    }
+
+    /// [`Params::polyak_update_from`] spread over `gemm`'s threads (the same result).
+    pub fn polyak_update_from_on(
+        &mut self,
+        online: &Self,
+        tau: T,
+        gemm: &dyn Gemm<T>,
+    ) -> Result<(), NnError> {
         self.check_same_layout(online)?;
         let keep = T::ONE - tau;
-        for (t, o) in self.values.iter_mut().zip(&online.values) {
-            *t = keep * *t + tau * *o;
-        }
+        let values = Disjoint::new(&mut self.values[..]);
+        let online = &online.values;
+        for_each_block(gemm, online.len(), &|r| {
+            // SAFETY: the blocks of `for_each_block` are disjoint.
+            let target = unsafe { values.range_mut(r.clone()) };
+            for (t, o) in target.iter_mut().zip(&online[r]) {
+                *t = keep * *t + tau * *o;
+            }
+        });
         Ok(())
     }
 }

@@ -487,10 +487,13 @@ impl Sac {
         let q_mean = q.iter().map(|&x| f64::from(x)).sum::<f64>() / (CRITICS * b) as f64;
         let grad_q = &mut ws.grad_q[..CRITICS * b];
         let critic_loss = crate::nn::loss::mse_with_grad(q, target, 1.0, grad_q);
-        self.critic.params_mut().zero_grad();
+        let gemm = Arc::clone(self.critic.gemm());
+        self.critic.params_mut().zero_grad_on(&*gemm);
         self.critic
             .backward_with_workspace(grad_q, &mut ws.critic, Backward::PARAMS)?;
-        let critic_grad_norm = self.critic_opt.step(self.critic.params_mut())?;
+        let critic_grad_norm = self
+            .critic_opt
+            .step_on(self.critic.params_mut(), &*gemm)?;
 
         // 5. Actor: mean(α log π(ã|s) − min_i Q_i(s, ã)) through the updated critics. The
         // gradient of the min goes to the smaller critic (ties: the first, as torch.min).
@@ -520,10 +523,10 @@ impl Sac {
         grad_log_prob.fill(alpha * inv_b);
         let grad_raw = &mut ws.grad_raw[..b * 2 * a];
         tanh_gaussian::backward_with_workspace(&ws.head_pi, grad_action, grad_log_prob, grad_raw)?;
-        self.actor.params_mut().zero_grad();
+        self.actor.params_mut().zero_grad_on(&*gemm);
         self.actor
             .backward_with_workspace(grad_raw, &mut ws.actor, Backward::PARAMS)?;
-        let actor_grad_norm = self.actor_opt.step(self.actor.params_mut())?;
+        let actor_grad_norm = self.actor_opt.step_on(self.actor.params_mut(), &*gemm)?;
 
         // 6. Polyak-average the targets towards the critics.
         self.updates += 1;
@@ -531,9 +534,11 @@ impl Sac {
             .updates
             .is_multiple_of(self.config.target_update_interval as u64)
         {
-            self.critic_target
-                .params_mut()
-                .polyak_update_from(self.critic.params(), self.config.tau as f32)?;
+            self.critic_target.params_mut().polyak_update_from_on(
+                self.critic.params(),
+                self.config.tau as f32,
+                &*gemm,
+            )?;
         }
 
         let critic_loss = if std::mem::take(&mut self.poison_next_loss) {
