@@ -134,14 +134,10 @@ impl Dense {
         );
         let w = &params.values()[self.weight.member_range(member)];
         let b = &params.values()[self.bias.member_range(member)];
-        for row in y.chunks_exact_mut(out) {
-            row.copy_from_slice(b);
-        }
-        gemm.gemm(
-            T::ONE,
+        gemm.gemm_bias(
             MatRef::row_major(x, rows, inp),
             MatRef::row_major(w, out, inp).t(),
-            T::ONE,
+            b,
             MatMut::row_major(y, rows, out),
         );
     }

@@ -200,7 +200,8 @@ impl<T: Scalar> GaussianEnsemble<T> {
         ws: &mut EnsembleWorkspace<T>,
         adam: &mut Adam<T>,
     ) -> Result<NllStats, NnError> {
-        self.params_mut().zero_grad();
+        let gemm = Arc::clone(self.mlp.gemm());
+        self.params_mut().zero_grad_on(&*gemm);
         self.forward_with_workspace(x, ws)?;
         let n = ws.rows;
         if y.len() != n {
@@ -231,7 +232,7 @@ impl<T: Scalar> GaussianEnsemble<T> {
         ws.grad_mean = gm;
         ws.grad_logvar = gl;
         result?;
-        adam.step(self.params_mut())?;
+        adam.step_on(self.params_mut(), &*gemm)?;
         Ok(NllStats {
             nll,
             bound_penalty,

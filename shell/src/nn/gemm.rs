@@ -144,6 +144,15 @@ impl<'a, T> MatMut<'a, T> {
 pub trait Gemm<T: Scalar>: Send + Sync + Debug {
     fn gemm(&self, alpha: T, a: MatRef<'_, T>, b: MatRef<'_, T>, beta: T, c: MatMut<'_, T>);
 
+    /// `c ← a·b + bias`, with `bias` (`c.cols()` long) added to every row: a dense layer's
+    /// forward pass. The default writes `bias` into every row of `c` and accumulates the
+    /// product with β = 1; a backend may instead add the bias as it stores the product, as long
+    /// as it rounds alike (`bias + a·b`, rounded once).
+    fn gemm_bias(&self, a: MatRef<'_, T>, b: MatRef<'_, T>, bias: &[T], c: MatMut<'_, T>) {
+        fill_rows(bias, c.data, c.rows, c.cols, c.row_stride, c.col_stride);
+        self.gemm(T::ONE, a, b, T::ONE, c);
+    }
+
     /// How many shares [`Gemm::for_each_share`] runs (the backend's threads).
     fn shares(&self) -> usize {
         1
@@ -155,6 +164,27 @@ pub trait Gemm<T: Scalar>: Send + Sync + Debug {
     /// instead of splitting every small product. Default: one share, this backend.
     fn for_each_share(&self, f: &(dyn Fn(usize, &dyn Gemm<T>) + Sync)) {
         f(0, &Borrowed(self));
+    }
+}
+
+/// Writes `row` into each of the `rows` rows of a strided `rows × cols` matrix.
+fn fill_rows<T: Copy>(
+    row: &[T],
+    data: &mut [T],
+    rows: usize,
+    cols: usize,
+    row_stride: usize,
+    col_stride: usize,
+) {
+    assert_eq!(row.len(), cols, "bias length");
+    for i in 0..rows {
+        if col_stride == 1 {
+            data[i * row_stride..i * row_stride + cols].copy_from_slice(row);
+        } else {
+            for (j, &x) in row.iter().enumerate() {
+                data[i * row_stride + j * col_stride] = x;
+            }
+        }
     }
 }
 
@@ -170,6 +200,10 @@ impl<G: ?Sized> Debug for Borrowed<'_, G> {
 impl<T: Scalar, G: Gemm<T> + ?Sized> Gemm<T> for Borrowed<'_, G> {
     fn gemm(&self, alpha: T, a: MatRef<'_, T>, b: MatRef<'_, T>, beta: T, c: MatMut<'_, T>) {
         self.0.gemm(alpha, a, b, beta, c);
+    }
+
+    fn gemm_bias(&self, a: MatRef<'_, T>, b: MatRef<'_, T>, bias: &[T], c: MatMut<'_, T>) {
+        self.0.gemm_bias(a, b, bias, c);
     }
 
     fn for_each_share(&self, f: &(dyn Fn(usize, &dyn Gemm<T>) + Sync)) {

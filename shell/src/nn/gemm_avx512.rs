@@ -84,6 +84,8 @@ struct Problem {
     c: *mut f32,
     rsc: usize,
     packed: *mut f32,
+    /// A row added to every row of the product instead of `β·C` (null: none; α = 1 then).
+    bias: *const f32,
 }
 
 // SAFETY: the pointers come from borrows that outlive the pool call; threads write disjoint
@@ -141,6 +143,11 @@ impl Problem {
             let j0 = p * NR;
             let cols = NR.min(self.n - j0);
             let bp = unsafe { self.packed.add(p * self.k * NR) };
+            let bias = if self.bias.is_null() {
+                self.bias
+            } else {
+                unsafe { self.bias.add(j0) }
+            };
             let mut i = rows.start;
             while i < rows.end {
                 let mr = MR.min(rows.end - i);
@@ -148,14 +155,14 @@ impl Problem {
                 let c = unsafe { self.c.add(i * self.rsc + j0) };
                 unsafe {
                     match mr {
-                        8 => micro::<8>(self, a, bp, c, cols),
-                        7 => micro::<7>(self, a, bp, c, cols),
-                        6 => micro::<6>(self, a, bp, c, cols),
-                        5 => micro::<5>(self, a, bp, c, cols),
-                        4 => micro::<4>(self, a, bp, c, cols),
-                        3 => micro::<3>(self, a, bp, c, cols),
-                        2 => micro::<2>(self, a, bp, c, cols),
-                        _ => micro::<1>(self, a, bp, c, cols),
+                        8 => micro::<8>(self, a, bp, c, bias, cols),
+                        7 => micro::<7>(self, a, bp, c, bias, cols),
+                        6 => micro::<6>(self, a, bp, c, bias, cols),
+                        5 => micro::<5>(self, a, bp, c, bias, cols),
+                        4 => micro::<4>(self, a, bp, c, bias, cols),
+                        3 => micro::<3>(self, a, bp, c, bias, cols),
+                        2 => micro::<2>(self, a, bp, c, bias, cols),
+                        _ => micro::<1>(self, a, bp, c, bias, cols),
                     }
                 }
                 i += mr;
@@ -164,11 +171,13 @@ impl Problem {
     }
 }
 
-/// One `M × 32` tile: `C ← α·A_tile·B_panel + β·C`, storing only `cols` columns.
+/// One `M × 32` tile: `C ← α·A_tile·B_panel + β·C`, or `C ← A_tile·B_panel + bias` when
+/// `bias` is not null, storing only `cols` columns.
 ///
 /// # Safety
 /// `a` points at the tile's first row of A, `bp` at a packed `k × 32` panel, `c` at the tile's
-/// first element of C; the CPU supports AVX-512F.
+/// first element of C, `bias` (if not null) at the tile's first of `cols` bias values; the CPU
+/// supports AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
@@ -177,6 +186,7 @@ unsafe fn micro<const M: usize>(
     a: *const f32,
     bp: *const f32,
     c: *mut f32,
+    bias: *const f32,
     cols: usize,
 ) {
     let mut acc = [[_mm512_setzero_ps(); 2]; M];
@@ -203,6 +213,25 @@ unsafe fn micro<const M: usize>(
         }
     };
     let (m0, m1) = (mask(0), mask(16));
+    if !bias.is_null() {
+        // `acc + bias`, rounded once: what the unfused path (C = bias, then β = 1) computes
+        let bv = unsafe {
+            [
+                _mm512_maskz_loadu_ps(m0, bias),
+                _mm512_maskz_loadu_ps(m1, bias.add(16)),
+            ]
+        };
+        for (r, acc_r) in acc.iter().enumerate() {
+            let row = unsafe { c.add(r * pr.rsc) };
+            for (h, m) in [(0usize, m0), (1, m1)] {
+                if m != 0 {
+                    let v = _mm512_add_ps(acc_r[h], bv[h]);
+                    unsafe { _mm512_mask_storeu_ps(row.add(16 * h), m, v) };
+                }
+            }
+        }
+        return;
+    }
     let alpha = _mm512_set1_ps(pr.alpha);
     let beta = _mm512_set1_ps(pr.beta);
     for (r, acc_r) in acc.iter().enumerate() {
@@ -238,7 +267,13 @@ impl Gemm<f32> for Share<'_> {
         beta: f32,
         c: MatMut<'_, f32>,
     ) {
-        self.gemm.product(self.slot, false, alpha, a, b, beta, c);
+        self.gemm
+            .product(self.slot, false, alpha, a, b, beta, None, c);
+    }
+
+    fn gemm_bias(&self, a: MatRef<'_, f32>, b: MatRef<'_, f32>, bias: &[f32], c: MatMut<'_, f32>) {
+        self.gemm
+            .product(self.slot, false, 1.0, a, b, 1.0, Some(bias), c);
     }
 }
 
@@ -274,7 +309,11 @@ impl Gemm<f32> for Avx512Gemm {
         beta: f32,
         c: MatMut<'_, f32>,
     ) {
-        self.product(0, true, alpha, a, b, beta, c);
+        self.product(0, true, alpha, a, b, beta, None, c);
+    }
+
+    fn gemm_bias(&self, a: MatRef<'_, f32>, b: MatRef<'_, f32>, bias: &[f32], c: MatMut<'_, f32>) {
+        self.product(0, true, 1.0, a, b, 1.0, Some(bias), c);
     }
 
     fn shares(&self) -> usize {
@@ -295,7 +334,8 @@ impl Gemm<f32> for Avx512Gemm {
 }
 
 impl Avx512Gemm {
-    /// `c ← α·a·b + β·c` with packing buffer `slot`, on the whole pool when `parallel`.
+    /// `c ← α·a·b + β·c` (or `c ← a·b + bias` with a bias, α = β = 1) with packing buffer
+    /// `slot`, on the whole pool when `parallel`.
     #[allow(clippy::too_many_arguments)]
     fn product(
         &self,
@@ -305,6 +345,7 @@ impl Avx512Gemm {
         a: MatRef<'_, f32>,
         b: MatRef<'_, f32>,
         beta: f32,
+        bias: Option<&[f32]>,
         mut c: MatMut<'_, f32>,
     ) {
         let (m, k, n) = (a.rows(), a.cols(), b.cols());
@@ -315,8 +356,14 @@ impl Avx512Gemm {
             c.rows(),
             c.cols()
         );
+        if let Some(bias) = bias {
+            assert_eq!(bias.len(), n, "bias length");
+        }
         if !self.avx512 || (c.col_stride() != 1 && n > 1) || k == 0 {
-            return self.fallback.gemm(alpha, a, b, beta, c);
+            return match bias {
+                Some(bias) => self.fallback.gemm_bias(a, b, bias, c),
+                None => self.fallback.gemm(alpha, a, b, beta, c),
+            };
         }
         if m == 0 || n == 0 {
             return;
@@ -332,10 +379,10 @@ impl Avx512Gemm {
                 // SAFETY: AVX-512F was detected in `new` (`self.avx512`).
                 let dot = unsafe { dot_avx512(&av[i * rsa..i * rsa + k], bv) };
                 let slot = &mut cv[i * rsc];
-                *slot = if beta == 0.0 {
-                    alpha * dot
-                } else {
-                    alpha * dot + beta * *slot
+                *slot = match bias {
+                    Some(bias) => dot + bias[0],
+                    None if beta == 0.0 => alpha * dot,
+                    None => alpha * dot + beta * *slot,
                 };
             }
             return;
@@ -361,6 +408,7 @@ impl Avx512Gemm {
             c: c.as_mut_slice().as_mut_ptr(),
             rsc: c.row_stride(),
             packed: packed.as_mut_ptr(),
+            bias: bias.map_or(std::ptr::null(), <[f32]>::as_ptr),
         };
         let threads = if parallel && m * n * k >= PARALLEL_MACS {
             self.pool.threads()
@@ -492,6 +540,17 @@ mod tests {
                             "{m}×{k}×{n} {ta} {tb} β={beta}: {w} vs {x}"
                         );
                     }
+                    // the fused bias rounds exactly as bias rows accumulated with β = 1
+                    let bias = &c0[..n];
+                    let mut unfused: Vec<f32> = bias.iter().copied().cycle().take(m * n).collect();
+                    g.gemm(1.0, av, bv, 1.0, MatMut::row_major(&mut unfused, m, n));
+                    let mut fused = vec![f32::NAN; m * n];
+                    g.gemm_bias(av, bv, bias, MatMut::row_major(&mut fused, m, n));
+                    assert_eq!(
+                        fused.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                        unfused.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                        "{m}×{k}×{n} {ta} {tb}: fused bias"
+                    );
                 }
             }
         }
