@@ -106,6 +106,14 @@ impl Problem {
         let j0 = p * NR;
         let cols = NR.min(self.n - j0);
         let dst = unsafe { self.packed.add(p * self.k * NR) };
+        #[cfg(target_arch = "x86_64")]
+        if self.csb == 1 {
+            // SAFETY: as this function's; the backend only runs on CPUs with AVX-512F.
+            return unsafe { self.pack_rows_avx512(j0, cols, dst) };
+        } else if self.rsb == 1 {
+            // SAFETY: as above.
+            return unsafe { self.pack_columns_avx512(j0, cols, dst) };
+        }
         if self.csb == 1 {
             // rows of the panel are contiguous in B (dY·W, dYᵀ·X): copy them
             for kk in 0..self.k {
@@ -129,6 +137,58 @@ impl Problem {
                     }
                 }
             }
+        }
+    }
+
+    /// [`Problem::pack_panel`] when B's rows are contiguous (dY·W, dYᵀ·X): two masked
+    /// 16-lane copies per row of the panel.
+    ///
+    /// # Safety
+    /// As [`Problem::pack_panel`], `csb == 1`, and the CPU supports AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn pack_rows_avx512(&self, j0: usize, cols: usize, dst: *mut f32) {
+        let (m0, m1) = (lane_mask(cols), lane_mask(cols.saturating_sub(16)));
+        for kk in 0..self.k {
+            unsafe {
+                let src = self.b.add(kk * self.rsb + j0);
+                let row = dst.add(kk * NR);
+                _mm512_storeu_ps(row, _mm512_maskz_loadu_ps(m0, src));
+                _mm512_storeu_ps(row.add(16), _mm512_maskz_loadu_ps(m1, src.add(16)));
+            }
+        }
+    }
+
+    /// [`Problem::pack_panel`] when B's columns are contiguous (X·Wᵀ: the rows of W): 16×16
+    /// blocks are loaded along k, transposed in registers and stored as packed rows.
+    ///
+    /// # Safety
+    /// As [`Problem::pack_panel`], `rsb == 1`, and the CPU supports AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn pack_columns_avx512(&self, j0: usize, cols: usize, dst: *mut f32) {
+        let mut kk0 = 0;
+        while kk0 < self.k {
+            let depth = 16.min(self.k - kk0);
+            let kmask = lane_mask(depth);
+            for half in 0..2 {
+                let mut block = [_mm512_setzero_ps(); 16];
+                for (r, v) in block.iter_mut().enumerate() {
+                    let j = half * 16 + r;
+                    if j < cols {
+                        // SAFETY: column j0 + j of B, elements kk0..kk0 + depth, in bounds
+                        *v = unsafe {
+                            _mm512_maskz_loadu_ps(kmask, self.b.add((j0 + j) * self.csb + kk0))
+                        };
+                    }
+                }
+                transpose_16x16(&mut block);
+                for (i, v) in block.iter().take(depth).enumerate() {
+                    // SAFETY: row kk0 + i of the packed panel, lanes half·16..half·16 + 16
+                    unsafe { _mm512_storeu_ps(dst.add((kk0 + i) * NR + half * 16), *v) };
+                }
+            }
+            kk0 += depth;
         }
     }
 
@@ -166,6 +226,53 @@ impl Problem {
                     }
                 }
                 i += mr;
+            }
+        }
+    }
+}
+
+/// The first `n` (≤ 16, saturating) lanes.
+#[cfg(target_arch = "x86_64")]
+fn lane_mask(n: usize) -> __mmask16 {
+    if n >= 16 {
+        0xffff
+    } else {
+        ((1u32 << n) - 1) as __mmask16
+    }
+}
+
+/// Transposes a 16×16 block held as 16 rows: four rounds that swap the off-diagonal halves of
+/// ever smaller sub-blocks (8, 4, 2, 1), each by two two-source permutes per pair of rows.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn transpose_16x16(rows: &mut [__m512; 16]) {
+    for d in [8usize, 4, 2, 1] {
+        // lane i of `lo` takes a[i] or b[i − d], of `hi` a[i + d] or b[i], by the lane's offset
+        // within its 2d-block (index bit 4 selects the second source)
+        let mut lo = [0i32; 16];
+        let mut hi = [0i32; 16];
+        for i in 0..16 {
+            let (blk, off) = (i / (2 * d) * 2 * d, i % (2 * d));
+            if off < d {
+                lo[i] = (blk + off) as i32;
+                hi[i] = (blk + d + off) as i32;
+            } else {
+                lo[i] = (16 + blk + off - d) as i32;
+                hi[i] = (16 + blk + off) as i32;
+            }
+        }
+        // SAFETY: 16 i32s are read from each array.
+        let (lo, hi) = unsafe {
+            (
+                _mm512_loadu_si512(lo.as_ptr().cast()),
+                _mm512_loadu_si512(hi.as_ptr().cast()),
+            )
+        };
+        for j in 0..16 {
+            if j & d == 0 {
+                let (a, b) = (rows[j], rows[j + d]);
+                rows[j] = _mm512_permutex2var_ps(a, lo, b);
+                rows[j + d] = _mm512_permutex2var_ps(a, hi, b);
             }
         }
     }
