@@ -172,16 +172,18 @@ impl Problem {
             let depth = 16.min(self.k - kk0);
             let kmask = lane_mask(depth);
             for half in 0..2 {
-                let mut block = [_mm512_setzero_ps(); 16];
-                for (r, v) in block.iter_mut().enumerate() {
+                let block: [__m512; 16] = std::array::from_fn(|r| {
                     let j = half * 16 + r;
                     if j < cols {
                         // SAFETY: column j0 + j of B, elements kk0..kk0 + depth, in bounds
-                        *v = unsafe {
+                        unsafe {
                             _mm512_maskz_loadu_ps(kmask, self.b.add((j0 + j) * self.csb + kk0))
-                        };
+                        }
+                    } else {
+                        _mm512_setzero_ps()
                     }
-                }
+                });
+                let mut block = block;
                 transpose_16x16(&mut block);
                 for (i, v) in block.iter().take(depth).enumerate() {
                     // SAFETY: row kk0 + i of the packed panel, lanes half·16..half·16 + 16
@@ -241,41 +243,65 @@ fn lane_mask(n: usize) -> __mmask16 {
     }
 }
 
-/// Transposes a 16×16 block held as 16 rows: four rounds that swap the off-diagonal halves of
-/// ever smaller sub-blocks (8, 4, 2, 1), each by two two-source permutes per pair of rows.
+/// Permute indices of [`transpose_16x16`]'s round that swaps sub-blocks of `d` lanes: lane i of
+/// the first output takes `a[i]` or `b[i − d]`, of the second `a[i + d]` or `b[i]`, by the
+/// lane's offset within its 2d-block (index bit 4 selects the second source).
+const fn swap_indices(d: usize) -> [[i32; 16]; 2] {
+    let mut out = [[0i32; 16]; 2];
+    let mut i = 0;
+    while i < 16 {
+        let (blk, off) = (i / (2 * d) * 2 * d, i % (2 * d));
+        if off < d {
+            out[0][i] = (blk + off) as i32;
+            out[1][i] = (blk + d + off) as i32;
+        } else {
+            out[0][i] = (16 + blk + off - d) as i32;
+            out[1][i] = (16 + blk + off) as i32;
+        }
+        i += 1;
+    }
+    out
+}
+
+const SWAP: [[[i32; 16]; 2]; 4] = [
+    swap_indices(8),
+    swap_indices(4),
+    swap_indices(2),
+    swap_indices(1),
+];
+
+/// One round of [`transpose_16x16`]: rows `j` and `j + D` (bit D of j clear) exchange their
+/// off-diagonal sub-blocks of D lanes.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn transpose_16x16(rows: &mut [__m512; 16]) {
-    for d in [8usize, 4, 2, 1] {
-        // lane i of `lo` takes a[i] or b[i − d], of `hi` a[i + d] or b[i], by the lane's offset
-        // within its 2d-block (index bit 4 selects the second source)
-        let mut lo = [0i32; 16];
-        let mut hi = [0i32; 16];
-        for i in 0..16 {
-            let (blk, off) = (i / (2 * d) * 2 * d, i % (2 * d));
-            if off < d {
-                lo[i] = (blk + off) as i32;
-                hi[i] = (blk + d + off) as i32;
-            } else {
-                lo[i] = (16 + blk + off - d) as i32;
-                hi[i] = (16 + blk + off) as i32;
-            }
-        }
-        // SAFETY: 16 i32s are read from each array.
-        let (lo, hi) = unsafe {
-            (
-                _mm512_loadu_si512(lo.as_ptr().cast()),
-                _mm512_loadu_si512(hi.as_ptr().cast()),
-            )
-        };
-        for j in 0..16 {
-            if j & d == 0 {
-                let (a, b) = (rows[j], rows[j + d]);
-                rows[j] = _mm512_permutex2var_ps(a, lo, b);
-                rows[j + d] = _mm512_permutex2var_ps(a, hi, b);
-            }
+#[inline]
+fn swap_round<const D: usize>(rows: &mut [__m512; 16], idx: &[[i32; 16]; 2]) {
+    // SAFETY: 16 i32s are read from each array.
+    let (lo, hi) = unsafe {
+        (
+            _mm512_loadu_si512(idx[0].as_ptr().cast()),
+            _mm512_loadu_si512(idx[1].as_ptr().cast()),
+        )
+    };
+    for j in 0..16 {
+        if j & D == 0 {
+            let (a, b) = (rows[j], rows[j + D]);
+            rows[j] = _mm512_permutex2var_ps(a, lo, b);
+            rows[j + D] = _mm512_permutex2var_ps(a, hi, b);
         }
     }
+}
+
+/// Transposes a 16×16 block held as 16 rows: four rounds that swap the off-diagonal halves of
+/// ever smaller sub-blocks (8, 4, 2, 1 lanes), two two-source permutes per pair of rows.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn transpose_16x16(rows: &mut [__m512; 16]) {
+    swap_round::<8>(rows, &SWAP[0]);
+    swap_round::<4>(rows, &SWAP[1]);
+    swap_round::<2>(rows, &SWAP[2]);
+    swap_round::<1>(rows, &SWAP[3]);
 }
 
 /// One `M × 32` tile: `C ← α·A_tile·B_panel + β·C`, or `C ← A_tile·B_panel + bias` when
