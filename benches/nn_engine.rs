@@ -98,14 +98,16 @@ fn critic_step_on(c: &mut Criterion, name: &str, gemm: Arc<dyn Gemm<f32>>, cpu: 
     let mut grad = vec![0.0; BATCH];
     let mut group = c.benchmark_group("nn");
     group.throughput(Throughput::Elements(train_flops(&spec, BATCH)));
+    let gemm = Arc::clone(critic.gemm());
     let mut step = || {
-        critic.params_mut().zero_grad();
+        // zeroing and Adam spread over the backend's threads, as in the SAC update
+        critic.params_mut().zero_grad_on(&*gemm);
         let q = critic.forward_with_workspace(&x, &mut ws).unwrap();
         let loss = mse_with_grad(q, &target, 1.0, &mut grad);
         critic
             .backward_with_workspace(&grad, &mut ws, Backward::PARAMS)
             .unwrap();
-        adam.step(critic.params_mut()).unwrap();
+        adam.step_on(critic.params_mut(), &*gemm).unwrap();
         black_box(loss);
     };
     group.bench_function(name, |b| {

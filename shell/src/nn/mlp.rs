@@ -12,6 +12,7 @@ use super::dense::{Dense, InputLayout};
 use super::disjoint::Disjoint;
 use super::error::NnError;
 use super::gemm::Gemm;
+use super::par::for_each_block;
 use super::params::Params;
 use super::scalar::Scalar;
 
@@ -260,7 +261,22 @@ impl<T: Scalar> Mlp<T> {
             } else {
                 &mut aux[..n]
             };
-            self.activation_after(l).forward_train_in_place(y, aux);
+            let act = self.activation_after(l);
+            if act != Activation::Identity {
+                // element-wise, so spread over the threads like the products around it
+                let (y, with_aux) = (Disjoint::new(y), !aux.is_empty());
+                let aux = Disjoint::new(aux);
+                for_each_block(&*self.gemm, n, &|r| {
+                    // SAFETY: the blocks are disjoint.
+                    let (y, a) = unsafe {
+                        (
+                            y.range_mut(r.clone()),
+                            if with_aux { aux.range_mut(r) } else { aux.range_mut(0..0) },
+                        )
+                    };
+                    act.forward_train_in_place(y, a);
+                });
+            }
         }
         let last = self.layers.len() - 1;
         Ok(&ws.outputs[last][..members * batch * self.spec.outputs])
@@ -293,15 +309,17 @@ impl<T: Scalar> Mlp<T> {
         for l in (0..self.layers.len()).rev() {
             let layer = self.layers[l];
             let n = members * batch * layer.outputs();
-            self.activation_after(l).backward_in_place(
-                &mut ws.grad[..n],
-                &ws.outputs[l][..n],
-                if ws.aux[l].is_empty() {
-                    &[]
-                } else {
-                    &ws.aux[l][..n]
-                },
-            );
+            let act = self.activation_after(l);
+            if act != Activation::Identity {
+                let grad = Disjoint::new(&mut ws.grad[..n]);
+                let (outputs, aux) = (&ws.outputs[l][..n], &ws.aux[l]);
+                for_each_block(&*self.gemm, n, &|r| {
+                    // SAFETY: the blocks are disjoint.
+                    let g = unsafe { grad.range_mut(r.clone()) };
+                    let a = if aux.is_empty() { &[][..] } else { &aux[r.clone()] };
+                    act.backward_in_place(g, &outputs[r], a);
+                });
+            }
             let (x_l, layout) = if l == 0 {
                 (&ws.input[..ws.input_len], self.spec.input_layout)
             } else {

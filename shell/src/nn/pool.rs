@@ -8,9 +8,15 @@ use std::sync::{Arc, Mutex};
 use std::thread::{self, Thread};
 use std::time::{Duration, Instant};
 
-/// How long an idle worker spins before parking: longer than the gap between two products of a
-/// step, far shorter than the gap between steps (measured: gaps of 1–20 µs inside a step).
+/// How long an idle worker spins before it starts yielding: longer than the gap between two
+/// products of a step (measured: gaps of 1–20 µs inside a step).
 const SPIN: Duration = Duration::from_micros(20);
+
+/// How long an idle worker keeps yielding its core (`sched_yield`: immediate on an idle core,
+/// the core handed over on a busy one) before it parks. It bridges the longer serial stretches
+/// of a step — sampling, a small optimiser step, the loss — which a parked worker would pay
+/// for with a wake-up (a futex and, in a VM, an inter-processor interrupt: tens of µs).
+const YIELD: Duration = Duration::from_micros(500);
 
 /// Spins of the caller waiting for workers before it starts yielding its core (~10 µs).
 const YIELD_AFTER_SPINS: u32 = 2_000;
@@ -123,7 +129,11 @@ fn worker(s: &Shared, index: usize) {
             }
             spins = spins.wrapping_add(1);
             if spins.is_multiple_of(64) && started.elapsed() > SPIN {
-                thread::park_timeout(Duration::from_millis(50));
+                if started.elapsed() > YIELD {
+                    thread::park_timeout(Duration::from_millis(50));
+                } else {
+                    thread::yield_now();
+                }
             } else {
                 std::hint::spin_loop();
             }
