@@ -159,12 +159,36 @@ impl<T: Scalar> GaussianEnsemble<T> {
         let raw = self.mlp.forward_with_workspace(x, &mut ws.mlp)?;
         let n = raw.len() / 2;
         ws.rows = n;
-        self.head.forward_into(
-            self.mlp.params(),
-            raw,
-            &mut ws.mean[..n],
-            &mut ws.logvar[..n],
-        )
+        let (members, shares) = (self.members(), self.mlp.gemm().shares());
+        if members == 1 || shares == 1 {
+            return self.head.forward_into(
+                self.mlp.params(),
+                raw,
+                &mut ws.mean[..n],
+                &mut ws.logvar[..n],
+            );
+        }
+        // the head's softplus bounds are scalar `libm` calls: spread members over the threads
+        let per = n / members;
+        let (mean, logvar) = (
+            Disjoint::new(&mut ws.mean[..n]),
+            Disjoint::new(&mut ws.logvar[..n]),
+        );
+        self.mlp.gemm().for_each_share(&|share, _| {
+            for e in (share..members).step_by(shares) {
+                let r = e * per..(e + 1) * per;
+                // SAFETY: each member's range is written by one share.
+                let (m, l) = unsafe { (mean.range_mut(r.clone()), logvar.range_mut(r.clone())) };
+                self.head.forward_member_into(
+                    self.mlp.params(),
+                    e,
+                    &raw[2 * r.start..2 * r.end],
+                    m,
+                    l,
+                );
+            }
+        });
+        Ok(())
     }
 
     /// Backward from ∂L/∂mean and ∂L/∂logvar (`[E][B][D]`) of the last forward pass:
@@ -179,13 +203,54 @@ impl<T: Scalar> GaussianEnsemble<T> {
         let EnsembleWorkspace {
             mlp: mws, grad_raw, ..
         } = ws;
-        self.head.backward(
-            self.mlp.params_mut(),
-            mws.output(),
-            grad_mean,
-            grad_logvar,
-            &mut grad_raw[..2 * n],
-        )?;
+        let (members, gemm) = (self.members(), Arc::clone(self.mlp.gemm()));
+        let shares = gemm.shares();
+        if members == 1 || shares == 1 || grad_mean.len() != n || grad_logvar.len() != n {
+            self.head.backward(
+                self.mlp.params_mut(),
+                mws.output(),
+                grad_mean,
+                grad_logvar,
+                &mut grad_raw[..2 * n],
+            )?;
+        } else {
+            // members spread over the threads, as in the forward pass; each member's rows and
+            // bound gradients are its own
+            let per = n / members;
+            let raw = mws.output();
+            let head = &self.head;
+            let bounds = head.bound_tensors();
+            let (values, grads) = self.mlp.params_mut().values_and_grads_mut();
+            let values: &[T] = values;
+            let (grads, draw) = (Disjoint::new(grads), Disjoint::new(&mut grad_raw[..2 * n]));
+            gemm.for_each_share(&|share, _| {
+                for e in (share..members).step_by(shares) {
+                    let r = e * per..(e + 1) * per;
+                    // SAFETY: each member's rows of ∂raw and its own stripes of the bound
+                    // tensors' gradients are touched by this share alone.
+                    let (d, bound_grads) = unsafe {
+                        (
+                            draw.range_mut(2 * r.start..2 * r.end),
+                            bounds.map(|(max, min)| {
+                                (
+                                    grads.range_mut(max.member_range(e)),
+                                    grads.range_mut(min.member_range(e)),
+                                )
+                            }),
+                        )
+                    };
+                    head.backward_member(
+                        values,
+                        e,
+                        &raw[2 * r.start..2 * r.end],
+                        &grad_mean[r.clone()],
+                        &grad_logvar[r],
+                        d,
+                        bound_grads,
+                    );
+                }
+            });
+        }
         self.mlp
             .backward_with_workspace(&grad_raw[..2 * n], mws, Backward::PARAMS)
     }

@@ -97,10 +97,16 @@ impl GaussianHead {
     /// The bounds `(max, min)` that apply to member `e`, dimension `d`.
     #[inline]
     fn bounds_at<T: Scalar>(&self, params: &Params<T>, e: usize, d: usize) -> (T, T) {
+        self.bounds_in(params.values(), e, d)
+    }
+
+    /// [`GaussianHead::bounds_at`] from the parameters' values alone.
+    #[inline]
+    fn bounds_in<T: Scalar>(&self, values: &[T], e: usize, d: usize) -> (T, T) {
         match self.bounds {
             LogvarBounds::Learnable { max, min } => (
-                params.values()[max.member_range(e)][d],
-                params.values()[min.member_range(e)][d],
+                values[max.member_range(e)][d],
+                values[min.member_range(e)][d],
             ),
             LogvarBounds::Fixed { max, min } => (T::from_f64(max), T::from_f64(min)),
         }
@@ -198,9 +204,69 @@ impl GaussianHead {
                 got: grad_mean.len(),
             });
         }
+        let per = batch * self.dim;
+        let (values, grads) = params.values_and_grads_mut();
+        let values: &[T] = values;
+        for e in 0..self.members {
+            let r = e * per..(e + 1) * per;
+            let bound_grads = self.bound_grads_of(grads, e);
+            self.backward_member(
+                values,
+                e,
+                &raw[2 * r.start..2 * r.end],
+                &grad_mean[r.clone()],
+                &grad_logvar[r.clone()],
+                &mut draw[2 * r.start..2 * r.end],
+                bound_grads,
+            );
+        }
+        Ok(())
+    }
+
+    /// Member `member`'s slices of ∂L/∂max and ∂L/∂min in `grads` (learnable bounds only).
+    fn bound_grads_of<'g, T>(
+        &self,
+        grads: &'g mut [T],
+        member: usize,
+    ) -> Option<(&'g mut [T], &'g mut [T])> {
+        let (max, min) = self.bound_tensors()?;
+        let (rmax, rmin) = (max.member_range(member), min.member_range(member));
+        // the two tensors are disjoint ranges of one buffer
+        let (lo, hi, max_first) = if rmax.start < rmin.start {
+            (rmax, rmin, true)
+        } else {
+            (rmin, rmax, false)
+        };
+        let (head, tail) = grads.split_at_mut(hi.start);
+        let (a, b) = (&mut head[lo], &mut tail[..hi.end - hi.start]);
+        Some(if max_first { (a, b) } else { (b, a) })
+    }
+
+    /// The learnable bounds' tensors `(max, min)`, if the bounds are learnable.
+    pub(crate) fn bound_tensors(&self) -> Option<(TensorId, TensorId)> {
+        match self.bounds {
+            LogvarBounds::Learnable { max, min } => Some((max, min)),
+            LogvarBounds::Fixed { .. } => None,
+        }
+    }
+
+    /// [`GaussianHead::backward`] for the rows of member `member` alone (`raw`, `draw`
+    /// `[rows][2D]`; `grad_mean`, `grad_logvar` `[rows][D]`), accumulating into the member's
+    /// bound gradients `(∂max, ∂min)` when the bounds are learnable; `values` are the
+    /// parameters' values.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn backward_member<T: Scalar>(
+        &self,
+        values: &[T],
+        member: usize,
+        raw: &[T],
+        grad_mean: &[T],
+        grad_logvar: &[T],
+        draw: &mut [T],
+        mut bound_grads: Option<(&mut [T], &mut [T])>,
+    ) {
         let d2 = 2 * self.dim;
-        for row in 0..self.members * batch {
-            let e = row / batch;
+        for row in 0..grad_mean.len() / self.dim.max(1) {
             let raw_row = &raw[row * d2..(row + 1) * d2];
             for d in 0..self.dim {
                 let i = row * self.dim + d;
@@ -211,17 +277,16 @@ impl GaussianHead {
                         grad_mean[i] * (T::ONE - t * t)
                     }
                 };
-                let (hi, lo) = self.bounds_at(params, e, d);
+                let (hi, lo) = self.bounds_in(values, member, d);
                 let (d_raw, d_max, d_min) = bound_logvar_grad(raw_row[self.dim + d], hi, lo);
                 let g = grad_logvar[i];
                 draw[row * d2 + self.dim + d] = g * d_raw;
-                if let LogvarBounds::Learnable { max, min } = self.bounds {
-                    params.grads_mut()[max.member_range(e).start + d] += g * d_max;
-                    params.grads_mut()[min.member_range(e).start + d] += g * d_min;
+                if let Some((gmax, gmin)) = bound_grads.as_mut() {
+                    gmax[d] += g * d_max;
+                    gmin[d] += g * d_min;
                 }
             }
         }
-        Ok(())
     }
 
     /// MBPO's bound penalty `coef·(Σ max − Σ min)` (coef [`MBPO_BOUND_PENALTY`]); accumulates its
