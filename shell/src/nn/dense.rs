@@ -186,6 +186,43 @@ impl Dense {
         }
     }
 
+    /// The parameter gradients of output features `feats` alone, from all rows: accumulates
+    /// `dyᵀ[feats]·x` into `grad_weight` (those features' rows of ∂W, `[feats][in]`) and the
+    /// column sums of `dy[:, feats]` into `grad_bias` — per element the same sums in the same
+    /// order as [`Dense::backward_member`]. `x` is `[rows][in]`, `dy` `[rows][out]`.
+    pub fn weight_grad_rows<T: Scalar>(
+        &self,
+        gemm: &dyn Gemm<T>,
+        x: &[T],
+        dy: &[T],
+        feats: std::ops::Range<usize>,
+        grad_weight: &mut [T],
+        grad_bias: &mut [T],
+    ) {
+        let (inp, out) = (self.inputs, self.outputs);
+        let rows = dy.len() / out;
+        let f = feats.len();
+        assert!(
+            x.len() == rows * inp && grad_weight.len() == f * inp && grad_bias.len() == f,
+            "dense feature-block shapes"
+        );
+        if f == 0 {
+            return;
+        }
+        gemm.gemm(
+            T::ONE,
+            MatRef::strided(&dy[feats.start..], f, rows, 1, out),
+            MatRef::row_major(x, rows, inp),
+            T::ONE,
+            MatMut::row_major(grad_weight, f, inp),
+        );
+        for row in dy.chunks_exact(out) {
+            for (g, d) in grad_bias.iter_mut().zip(&row[feats.clone()]) {
+                *g += *d;
+            }
+        }
+    }
+
     /// Given `dy` = ∂L/∂y (`[E][batch][out]`) and the forward input `x`: accumulates
     /// ∂L/∂W_e += dy_eᵀ·x_e and ∂L/∂b_e += Σ_rows dy_e into `params`' gradients when
     /// `param_grads`, and writes ∂L/∂x = dy_e·W_e into `dx` when given (summed over members for a

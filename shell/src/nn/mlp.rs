@@ -364,17 +364,30 @@ impl<T: Scalar> Mlp<T> {
         let aux = RawLayers::new(&mut ws.aux);
         let (members, shares) = (self.spec.members, self.gemm.shares());
         let layout = self.spec.input_layout;
+        let whole = self.whole_members(ws);
         self.gemm.for_each_share(&|share, gemm| {
-            for e in (share..members).step_by(shares) {
+            // whole members round-robin, then this share's block of rows of each member left
+            // over (rows are independent in the forward pass)
+            let tasks = (share..whole)
+                .step_by(shares)
+                .map(|e| (e, 0..batch))
+                .chain((whole..members).map(|e| (e, row_block(batch, share, shares))));
+            for (e, rows) in tasks {
+                if rows.is_empty() {
+                    continue;
+                }
                 for (l, layer) in self.layers.iter().enumerate() {
                     let (inp, out) = (layer.inputs(), layer.outputs());
-                    let stripe = e * batch * out..(e + 1) * batch * out;
-                    // SAFETY: member e's stripes are touched by this share alone.
+                    let first = e * batch + rows.start;
+                    let last = e * batch + rows.end;
+                    let stripe = first * out..last * out;
+                    // SAFETY: these rows of member e's stripes are touched by this share alone.
                     let (x_l, y, a) = unsafe {
                         let x_l: &[T] = if l == 0 {
-                            layout.member_input(inputs, e, batch * inp)
+                            &layout.member_input(inputs, e, batch * inp)
+                                [rows.start * inp..rows.end * inp]
                         } else {
-                            outputs.stripe(l - 1, e * batch * inp..(e + 1) * batch * inp)
+                            outputs.stripe(l - 1, first * inp..last * inp)
                         };
                         let a = if aux.is_empty(l) {
                             &mut [][..]
@@ -388,6 +401,25 @@ impl<T: Scalar> Mlp<T> {
                 }
             }
         });
+    }
+
+    /// [`Mlp::whole_members`] from the workspace's sizes.
+    fn whole_members_of(&self, split_len: usize, capacity: usize, widest: usize) -> usize {
+        let (members, shares) = (self.spec.members, self.gemm.shares());
+        let left = members % shares;
+        if left == 0 || split_len < left * self.layers.len() * capacity * widest {
+            members
+        } else {
+            members - left
+        }
+    }
+
+    /// How many members the member-parallel passes run whole (round-robin over the shares);
+    /// the rest — fewer than the shares, e.g. the 7th of 7 on 2 threads — are split by rows,
+    /// so that the threads get equal work. Splitting needs the workspace's per-layer gradient
+    /// store, which [`MlpWorkspace`] has for per-member layouts only.
+    fn whole_members(&self, ws: &MlpWorkspace<T>) -> usize {
+        self.whole_members_of(ws.split.len(), ws.capacity, ws.widest)
     }
 
     /// [`Mlp::backward_with_workspace`] with members dealt round-robin to the shares; member `e`
@@ -410,6 +442,11 @@ impl<T: Scalar> Mlp<T> {
         );
         let input_grad = Disjoint::new(&mut ws.input_grad[..]);
         let gemm = Arc::clone(&self.gemm);
+        let whole = if shared {
+            members
+        } else {
+            self.whole_members_of(ws.split.len(), ws.capacity, widest)
+        };
         let (values, param_grads) = self.params.values_and_grads_mut();
         let values: &[T] = values;
         let param_grads = Disjoint::new(param_grads);
@@ -421,8 +458,55 @@ impl<T: Scalar> Mlp<T> {
                 self.spec.activation
             }
         };
+        let split = Disjoint::new(&mut ws.split[..]);
+        let n_layers = layers.len();
+        // member `whole + s`'s gradients of layer l: `[batch][out_l]` at this offset of `split`
+        let split_at = |s: usize, l: usize| (s * n_layers + l) * batch * widest;
         gemm.for_each_share(&|share, gemm| {
-            for e in (share..members).step_by(shares) {
+            // this share's rows of the members left over: the chain of ∂/∂h and ∂/∂x (row by
+            // row), keeping every layer's ∂/∂z for their parameter gradients below
+            let rows = row_block(batch, share, shares);
+            for e in (whole..members).filter(|_| !rows.is_empty()) {
+                let s = e - whole;
+                let at = |l: usize, width: usize| {
+                    let base = split_at(s, l);
+                    base + rows.start * width..base + rows.end * width
+                };
+                // SAFETY: these rows of member e's split store are touched by this share alone.
+                let top = unsafe { split.range_mut(at(n_layers - 1, outw)) };
+                top.copy_from_slice(
+                    &dy[(e * batch + rows.start) * outw..(e * batch + rows.end) * outw],
+                );
+                for l in (0..n_layers).rev() {
+                    let layer = layers[l];
+                    let (inp, out) = (layer.inputs(), layer.outputs());
+                    let stripe = (e * batch + rows.start) * out..(e * batch + rows.end) * out;
+                    let cur = unsafe { split.range_mut(at(l, out)) };
+                    let a: &[T] = if aux[l].is_empty() {
+                        &[]
+                    } else {
+                        &aux[l][stripe.clone()]
+                    };
+                    activation(l).backward_in_place(cur, &outputs[l][stripe], a);
+                    let x_rows = (e * batch + rows.start) * inp..(e * batch + rows.end) * inp;
+                    let dx = if l > 0 {
+                        Some(unsafe { split.range_mut(at(l - 1, inp)) })
+                    } else {
+                        what.input
+                            .then(|| unsafe { input_grad.range_mut(x_rows.clone()) })
+                    };
+                    if let Some(dx) = dx {
+                        let w = &values[layer.weight().member_range(e)];
+                        let x_l = if l == 0 {
+                            &inputs[x_rows]
+                        } else {
+                            &outputs[l - 1][x_rows]
+                        };
+                        layer.backward_member(gemm, w, x_l, cur, None, Some(dx));
+                    }
+                }
+            }
+            for e in (share..whole).step_by(shares) {
                 let fixed = e * batch * widest..(e + 1) * batch * widest;
                 // SAFETY: member e's stripes of every buffer are touched by this share alone.
                 let (mut cur, mut next) =
@@ -474,6 +558,40 @@ impl<T: Scalar> Mlp<T> {
                 }
             }
         });
+        if whole < members && what.params {
+            // parameter gradients of the members left over, from all their rows at once (the
+            // same sums, in the same order, as a whole member's), split by output features
+            let split: &[T] = &ws.split;
+            gemm.for_each_share(&|share, gemm| {
+                for e in whole..members {
+                    for (l, layer) in layers.iter().enumerate() {
+                        let (inp, out) = (layer.inputs(), layer.outputs());
+                        let feats = row_block(out, share, shares);
+                        if feats.is_empty() {
+                            continue;
+                        }
+                        let base = split_at(e - whole, l);
+                        let dz = &split[base..base + batch * out];
+                        let x_stripe = e * batch * inp..(e + 1) * batch * inp;
+                        let x_l = if l == 0 {
+                            &inputs[x_stripe]
+                        } else {
+                            &outputs[l - 1][x_stripe]
+                        };
+                        let (w, b) = (layer.weight().member_range(e), layer.bias().member_range(e));
+                        // SAFETY: these features of member e's gradients belong to this share.
+                        let (gw, gb) = unsafe {
+                            (
+                                param_grads
+                                    .range_mut(w.start + feats.start * inp..w.start + feats.end * inp),
+                                param_grads.range_mut(b.start + feats.start..b.start + feats.end),
+                            )
+                        };
+                        layer.weight_grad_rows(gemm, x_l, dz, feats, gw, gb);
+                    }
+                }
+            });
+        }
         if shared && what.input {
             // after the last swap, member e's input gradient is in `cur`'s stripe: the buffer
             // that was `next` at layer 0 (`grad` when the layer count is even)
@@ -620,6 +738,13 @@ impl<T: Scalar> Mlp<T> {
 pub(crate) type ChunkTask<'a, T> =
     dyn Fn(usize, std::ops::Range<usize>, &mut PingPong<T>, &dyn Gemm<T>) + Sync + 'a;
 
+/// Share `share`'s block of `0..n` split into `shares` blocks (multiples of 8 rows, the GEMM's
+/// micro-tile height, but the last).
+fn row_block(n: usize, share: usize, shares: usize) -> std::ops::Range<usize> {
+    let per = n.div_ceil(shares).next_multiple_of(8);
+    (share * per).min(n)..((share + 1) * per).min(n)
+}
+
 /// Smallest row block [`Mlp::for_each_chunk`] gives a share when it splits a small batch over the
 /// threads (a multiple of the GEMM's 8-row micro-tile; 32 rows of a 256-wide network are ~2 M
 /// multiply-adds, well above the ~1–5 µs a worker's wake-up costs).
@@ -685,6 +810,11 @@ pub struct MlpWorkspace<T> {
     grad: Vec<T>,
     grad_next: Vec<T>,
     input_grad: Vec<T>,
+    /// Widest layer (the gradient buffers' stripe width per row).
+    widest: usize,
+    /// Every layer's ∂/∂z of the members the member-parallel backward pass splits by rows
+    /// (`[member][layer][B][widest]`; empty when no member is split).
+    split: Vec<T>,
 }
 
 impl<T: Scalar> MlpWorkspace<T> {
@@ -693,6 +823,12 @@ impl<T: Scalar> MlpWorkspace<T> {
         let e = spec.members;
         let widest = spec.widths().into_iter().max().unwrap_or(0);
         let input_len = spec.input_layout.input_len(e, capacity, spec.inputs);
+        let shares = mlp.gemm.shares();
+        let split = if mlp.members_in_parallel() && spec.input_layout == InputLayout::PerMember {
+            (e % shares) * mlp.layers.len() * capacity * widest
+        } else {
+            0
+        };
         let outputs = mlp
             .layers
             .iter()
@@ -719,6 +855,8 @@ impl<T: Scalar> MlpWorkspace<T> {
             grad: vec![T::ZERO; e * capacity * widest],
             grad_next: vec![T::ZERO; e * capacity * widest],
             input_grad: vec![T::ZERO; input_len],
+            widest,
+            split: vec![T::ZERO; split],
         }
     }
 
