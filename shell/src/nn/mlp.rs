@@ -271,7 +271,11 @@ impl<T: Scalar> Mlp<T> {
                     let (y, a) = unsafe {
                         (
                             y.range_mut(r.clone()),
-                            if with_aux { aux.range_mut(r) } else { aux.range_mut(0..0) },
+                            if with_aux {
+                                aux.range_mut(r)
+                            } else {
+                                aux.range_mut(0..0)
+                            },
                         )
                     };
                     act.forward_train_in_place(y, a);
@@ -316,7 +320,11 @@ impl<T: Scalar> Mlp<T> {
                 for_each_block(&*self.gemm, n, &|r| {
                     // SAFETY: the blocks are disjoint.
                     let g = unsafe { grad.range_mut(r.clone()) };
-                    let a = if aux.is_empty() { &[][..] } else { &aux[r.clone()] };
+                    let a = if aux.is_empty() {
+                        &[][..]
+                    } else {
+                        &aux[r.clone()]
+                    };
                     act.backward_in_place(g, &outputs[r], a);
                 });
             }
@@ -351,9 +359,7 @@ impl<T: Scalar> Mlp<T> {
     /// Whether training passes run whole members on the backend's threads (each member on one
     /// thread, all its layers, single-threaded GEMMs) rather than splitting every product.
     fn members_in_parallel(&self) -> bool {
-        self.spec.members > 1
-            && self.gemm.shares() > 1
-            && self.layers.len() <= MAX_PARALLEL_LAYERS
+        self.spec.members > 1 && self.gemm.shares() > 1 && self.layers.len() <= MAX_PARALLEL_LAYERS
     }
 
     /// [`Mlp::forward_with_workspace`] with members dealt round-robin to the shares.
@@ -582,8 +588,9 @@ impl<T: Scalar> Mlp<T> {
                         // SAFETY: these features of member e's gradients belong to this share.
                         let (gw, gb) = unsafe {
                             (
-                                param_grads
-                                    .range_mut(w.start + feats.start * inp..w.start + feats.end * inp),
+                                param_grads.range_mut(
+                                    w.start + feats.start * inp..w.start + feats.end * inp,
+                                ),
                                 param_grads.range_mut(b.start + feats.start..b.start + feats.end),
                             )
                         };

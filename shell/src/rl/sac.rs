@@ -491,9 +491,7 @@ impl Sac {
         self.critic.params_mut().zero_grad_on(&*gemm);
         self.critic
             .backward_with_workspace(grad_q, &mut ws.critic, Backward::PARAMS)?;
-        let critic_grad_norm = self
-            .critic_opt
-            .step_on(self.critic.params_mut(), &*gemm)?;
+        let critic_grad_norm = self.critic_opt.step_on(self.critic.params_mut(), &*gemm)?;
 
         // 5. Actor: mean(α log π(ã|s) − min_i Q_i(s, ã)) through the updated critics. The
         // gradient of the min goes to the smaller critic (ties: the first, as torch.min).
