@@ -62,9 +62,13 @@ fn show_reports_bad_keys_and_values() {
         "model_based.rolout=forward",
     ]);
     assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        String::from_utf8_lossy(&o.stderr)
-            .starts_with("error: unknown field `rolout`, expected one of")
+        err.starts_with(
+            "error: unknown setting 'model_based.rolout' (did you mean 'model_based.rollout'?); \
+             valid in [model_based]: model_train_freq,"
+        ),
+        "{err}"
     );
     let o = dembpo(&[
         "config",

@@ -94,7 +94,10 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let out = out.to_str().unwrap();
     let cases: [(&[&str], &str); 5] = [
         (&["--algo", "ppo"], "error: unknown algorithm 'ppo'"),
-        (&["--set", "train.init_step=3"], "unknown field `init_step`"),
+        (
+            &["--set", "train.init_step=3"],
+            "unknown setting 'train.init_step' (did you mean 'train.init_steps'?)",
+        ),
         (&["--set", "steps=0"], "error: steps must be at least 1"),
         (&["--set", "nonsense"], "expected key=value"),
         (
