@@ -257,7 +257,10 @@ fn train_writes_a_run_folder_and_refuses_to_overwrite() {
         dir.join("zero").to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(2));
-    assert_eq!(error_line(&o), "error: --steps must be at least 1");
+    assert_eq!(
+        error_line(&o),
+        "error: invalid value '0' for '--steps <STEPS>': must be at least 1, got 0 (see --help)"
+    );
     let o = dembpo(&["train", "--steps", "-5"]);
     assert_eq!(o.status.code(), Some(2), "clap rejects a negative count");
 }

@@ -115,6 +115,16 @@ fn interrupted_experiment_resumes_and_plots() {
         .collect();
     assert!(complete(&out).len() < 4, "the interruption left work to do");
 
+    // Runs the interruption caught midway: their folders exist without `.complete`.
+    let mut interrupted_runs = 0;
+    for v in ["mbpo", "sac"] {
+        for s in 0..2 {
+            let d = out.join(v).join(format!("seed{s}"));
+            if d.exists() && !d.join(".complete").is_file() {
+                interrupted_runs += 1;
+            }
+        }
+    }
     // Second invocation: the finished run is kept, the rest complete, plot and table appear.
     let o = experiment(&out).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -130,11 +140,13 @@ fn interrupted_experiment_resumes_and_plots() {
     // The run Ctrl-C stopped wrote a checkpoint and continues from it (unless the signal came
     // before its handlers were installed: then it starts again).
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        stderr.contains("resuming interrupted run")
-            || stderr.contains("restarting interrupted run"),
-        "{stderr}"
-    );
+    if interrupted_runs > 0 {
+        assert!(
+            stderr.contains("resuming interrupted run")
+                || stderr.contains("restarting interrupted run"),
+            "{stderr}"
+        );
+    }
     assert_eq!(complete(&out).len(), 4);
     for (d, before) in first_done.iter().zip(&finished_before) {
         assert_eq!(
