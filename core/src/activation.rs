@@ -66,8 +66,8 @@ pub fn relu(x: f32) -> f32 {
 /// `e^x` for `x` clamped to [−87, 88] (so `2ⁿ` stays a normal f32), ≈1 ulp: Cody–Waite
 /// reduction `x = n·ln2 + r`, then the Cephes `expf` minimax polynomial on |r| ≤ ln2/2
 /// (Moshier, Cephes Math Library, `expf.c`). Branch-free, so slice loops over it vectorise.
-/// The shell's batched kernels (`shell/src/nn/vmath.rs`) evaluate the same expression, so
-/// training and deployment compute identical SiLU values.
+/// The shell's batched kernels (`shell/src/nn/vmath.rs`) call [`sigmoid`], so training and
+/// deployment compute identical SiLU values.
 #[inline(always)]
 fn exp_clamped(x: f32) -> f32 {
     const LOG2E: f32 = core::f32::consts::LOG2_E;
@@ -100,8 +100,8 @@ const SIGMOID_ZERO_BELOW: f32 = -87.0;
 
 /// Logistic sigmoid `1 / (1 + e^{−x})` (a few ulp from the exact value; 0 below −87, 1 for large
 /// `x`, NaN for NaN). Branch-free: slices of it vectorise and mixed-sign inputs cost no
-/// mispredictions.
-#[inline]
+/// mispredictions. Always inlined, so the shell's runtime-dispatched slice kernels vectorise it.
+#[inline(always)]
 pub fn sigmoid(x: f32) -> f32 {
     let s = 1.0 / (1.0 + exp_clamped(-x));
     if x < SIGMOID_ZERO_BELOW { 0.0 } else { s }
