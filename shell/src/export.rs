@@ -31,6 +31,9 @@ pub struct NetworkFile {
     /// The core's weight format.
     pub blob: Vec<u8>,
     pub tensors: Vec<Tensor>,
+    /// What rebuilding the network from its tensors needs (the safetensors `__metadata__`
+    /// string map, after the run's own entries; values that are lists or numbers are JSON).
+    pub metadata: Vec<(&'static str, String)>,
 }
 
 /// The layers of `mlp` as tensors `<prefix>.<member>.<layer>.weight` (`[out, in]`) and `.bias`
@@ -76,6 +79,45 @@ pub fn norm_tensors(prefix: &str, norm: &Standardizer<f32>) -> Vec<Tensor> {
     ]
 }
 
+/// A JSON list of numbers (f32 in their shortest round-trip form).
+fn json_list<T: std::fmt::Display>(values: &[T]) -> String {
+    let items: Vec<String> = values.iter().map(ToString::to_string).collect();
+    format!("[{}]", items.join(","))
+}
+
+/// The layer structure of `mlp`: sizes (input, hidden…, output), the hidden activation (the last
+/// layer is linear) and how a layer's tensors apply.
+fn mlp_metadata(mlp: &Mlp<f32>) -> Vec<(&'static str, String)> {
+    let mut sizes = vec![mlp.inputs()];
+    sizes.extend(mlp.layers().iter().map(|l| l.outputs()));
+    let hidden = if mlp.layers().len() > 1 {
+        mlp.activation_after(0)
+    } else {
+        crate::nn::Activation::Identity
+    };
+    vec![
+        ("layers", json_list(&sizes)),
+        ("activation", activation_name(hidden).to_string()),
+        ("output_activation", "identity".to_string()),
+        ("members", mlp.members().to_string()),
+        (
+            "dense",
+            "h = activation(h @ weight.T + bias); weight is [out, in], the last layer linear"
+                .to_string(),
+        ),
+    ]
+}
+
+fn activation_name(a: crate::nn::Activation) -> &'static str {
+    use crate::nn::Activation::*;
+    match a {
+        Identity => "identity",
+        Relu => "relu",
+        Silu => "silu",
+        Tanh => "tanh",
+    }
+}
+
 /// `env = offset + scale · a` for the environment's box.
 pub fn action_scale_offset(spec: &EnvSpec) -> (Vec<f32>, Vec<f32>) {
     let scale = spec
@@ -99,6 +141,36 @@ pub fn actor_file(sac: &Sac, spec: &EnvSpec) -> Result<NetworkFile, NnError> {
     let identity = Standardizer::identity(spec.obs_dim);
     let blob = export_actor(sac.actor(), &identity, &scale, &offset)?;
     let mut tensors = mlp_tensors("actor", sac.actor());
+    let (lo, hi) = (
+        dembpo_core::gaussian::LOG_STD_MIN,
+        dembpo_core::gaussian::LOG_STD_MAX,
+    );
+    let mut metadata = vec![("kind", "tanh_gaussian_actor".to_string())];
+    metadata.extend(mlp_metadata(sac.actor()));
+    metadata.extend([
+        ("obs_dim", spec.obs_dim.to_string()),
+        ("action_dim", spec.act_dim.to_string()),
+        (
+            "head",
+            "out[:action_dim] = mean, out[action_dim:] = log_std (pre-squash)".to_string(),
+        ),
+        ("log_std_min", lo.to_string()),
+        ("log_std_max", hi.to_string()),
+        (
+            "observation_normalizer",
+            "none (the actor reads raw observations)".to_string(),
+        ),
+        ("action_scale", json_list(&scale)),
+        ("action_offset", json_list(&offset)),
+        (
+            "deterministic_action",
+            "action_offset + action_scale * tanh(mean)".to_string(),
+        ),
+        (
+            "stochastic_action",
+            "action_offset + action_scale * tanh(mean + exp(clip(log_std, log_std_min, log_std_max)) * eps), eps ~ N(0, 1)".to_string(),
+        ),
+    ]);
     tensors.push(Tensor {
         name: "actor.action_scale".into(),
         shape: vec![scale.len()],
@@ -113,6 +185,7 @@ pub fn actor_file(sac: &Sac, spec: &EnvSpec) -> Result<NetworkFile, NnError> {
         name: "actor",
         blob,
         tensors,
+        metadata,
     })
 }
 
@@ -150,10 +223,31 @@ pub fn ensemble_file(name: &'static str, model: &DynamicsModel) -> Result<Networ
         shape: vec![elites.len()],
         data: elites.iter().map(|&e| f32::from(e)).collect(),
     });
+    let mut metadata = vec![("kind", "gaussian_ensemble".to_string())];
+    metadata.extend(mlp_metadata(model.ensemble().mlp()));
+    metadata.extend([
+        ("direction", format!("{:?}", model.config().direction).to_lowercase()),
+        ("obs_dim", model.obs_dim().to_string()),
+        ("action_dim", model.act_dim().to_string()),
+        ("elites", json_list(&elites)),
+        (
+            "input",
+            format!("concat(state, action) standardised by {name}.input.mean and .std"),
+        ),
+        (
+            "head",
+            format!(
+                "out[:{t}] = mean, out[{t}:] = raw log-variance of the target [delta_state, reward] standardised by {name}.target.mean and .std; \
+                 logvar = min_logvar + softplus((max_logvar - softplus(max_logvar - raw)) - min_logvar)",
+                t = model.targets()
+            ),
+        ),
+    ]);
     Ok(NetworkFile {
         name,
         blob,
         tensors,
+        metadata,
     })
 }
 
@@ -161,10 +255,27 @@ pub fn ensemble_file(name: &'static str, model: &DynamicsModel) -> Result<Networ
 pub fn reverse_file(policy: &ReversePolicy, obs_dim: usize) -> Result<NetworkFile, NnError> {
     let identity = Standardizer::identity(obs_dim);
     let blob = export_reverse(policy.mlp(), policy.head(), &identity)?;
+    let mut metadata = vec![("kind", "reverse_policy".to_string())];
+    metadata.extend(mlp_metadata(policy.mlp()));
+    let (max, min) = match policy.head().bounds() {
+        crate::nn::LogvarBounds::Fixed { max, min } => (max.to_string(), min.to_string()),
+        crate::nn::LogvarBounds::Learnable { .. } => ("learned".into(), "learned".into()),
+    };
+    metadata.extend([
+        ("obs_dim", obs_dim.to_string()),
+        ("action_dim", policy.head().dim().to_string()),
+        (
+            "head",
+            "out[:action_dim] = tanh-squashed mean, out[action_dim:] = raw log-variance of the normalised action given the next state (raw)".to_string(),
+        ),
+        ("max_logvar", max),
+        ("min_logvar", min),
+    ]);
     Ok(NetworkFile {
         name: "reverse_policy",
         blob,
         tensors: mlp_tensors("reverse_policy", policy.mlp()),
+        metadata,
     })
 }
 
@@ -228,6 +339,26 @@ pub fn safetensors_bytes(tensors: &[Tensor], metadata: &[(&str, &str)]) -> Vec<u
     out
 }
 
+impl NetworkFile {
+    /// Its safetensors file: the run's `metadata` (env, algo, step), then the network's own.
+    pub fn safetensors(&self, metadata: &[(&str, &str)]) -> Vec<u8> {
+        let mut all: Vec<(&str, &str)> = metadata.to_vec();
+        all.extend(self.metadata.iter().map(|(k, v)| (*k, v.as_str())));
+        safetensors_bytes(&self.tensors, &all)
+    }
+
+    /// `(file name, bytes)` of its `.dcw` and `.safetensors` files.
+    pub fn files(&self, metadata: &[(&str, &str)]) -> [(String, Vec<u8>); 2] {
+        [
+            (format!("{}.dcw", self.name), self.blob.clone()),
+            (
+                format!("{}.safetensors", self.name),
+                self.safetensors(metadata),
+            ),
+        ]
+    }
+}
+
 /// Writes `<dir>/<name>.dcw` and `<dir>/<name>.safetensors` for every network, atomically each
 /// (temporary file, then rename), so a crash never leaves half a weight file.
 pub fn write_network_files(
@@ -237,11 +368,9 @@ pub fn write_network_files(
 ) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     for n in nets {
-        write_atomic(&dir.join(format!("{}.dcw", n.name)), &n.blob)?;
-        write_atomic(
-            &dir.join(format!("{}.safetensors", n.name)),
-            &safetensors_bytes(&n.tensors, metadata),
-        )?;
+        for (name, bytes) in n.files(metadata) {
+            write_atomic(&dir.join(name), &bytes)?;
+        }
     }
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! Issue 9 acceptance: checkpoints and exact resume, interruption by signals, damaged
 //! checkpoints, and the numerical-fault stops — each through the `dembpo` binary, compared with
-//! an uninterrupted run of the same seed (CSV logs and final weights byte for byte).
+//! an uninterrupted run of the same seed (CSV logs and final weights byte for byte, and the
+//! `weights/latest/` and `weights/best/` folders).
 //!
 //! The runs are small (InvertedPendulum-v5, 32-wide networks, checkpoints every 250 steps) so the
 //! whole file takes seconds on the release binary (`$DEMBPO_BIN`, as `scripts/test.sh` sets it).
@@ -120,12 +121,20 @@ fn outputs(dir: &Path) -> BTreeMap<String, Vec<u8>> {
             files.insert(name.to_string(), b);
         }
     }
-    for entry in std::fs::read_dir(dir.join("weights")).expect("weights/ exists") {
-        let entry = entry.unwrap();
-        files.insert(
-            format!("weights/{}", entry.file_name().to_string_lossy()),
-            std::fs::read(entry.path()).unwrap(),
-        );
+    // The final weights, the newest checkpoint's (latest/) and the best evaluation's (best/);
+    // not the hidden folders behind the two links, whose names depend on how often they moved.
+    for sub in ["", "latest", "best"] {
+        let folder = dir.join("weights").join(sub);
+        for entry in std::fs::read_dir(&folder).expect("weights/, latest/ and best/ exist") {
+            let entry = entry.unwrap();
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if entry.path().is_file() && !name.starts_with('.') {
+                files.insert(
+                    format!("weights/{sub}/{name}"),
+                    std::fs::read(entry.path()).unwrap(),
+                );
+            }
+        }
     }
     files
 }
@@ -412,8 +421,13 @@ fn nan_in_a_loss_or_an_observation_stops_the_run_and_keeps_the_last_checkpoint()
             "no checkpoint after the fault"
         );
         assert!(
-            !dir.join("weights").exists(),
-            "no weights from a broken run"
+            !dir.join("weights/actor.dcw").exists(),
+            "no final weights from a broken run"
+        );
+        assert_eq!(
+            std::fs::read_to_string(dir.join("weights/latest/snapshot.toml")).unwrap(),
+            "step = 1000\n",
+            "weights/latest/ is the last good checkpoint's"
         );
         // The intact checkpoint resumes (without the fault) to the uninterrupted result.
         ok(&resume(&dir, &[]), "resume after the fault");

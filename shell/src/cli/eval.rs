@@ -12,7 +12,10 @@ use anyhow::Context;
 use clap::Args;
 use dembpo::env::{Env, EnvOptions, StepInfo, make_env_with};
 use dembpo::rl::config::TrainConfig;
+use dembpo::rl::run_weights::{self, Which};
+use dembpo::rl::train::{Stream, rng_stream};
 use dembpo_core::TanhGaussianActor;
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::bad_input;
 
@@ -26,9 +29,13 @@ const EVAL_SEED_OFFSET: u64 = dembpo::rl::train::EVAL_SEED_OFFSET;
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// A run folder: its configuration names the environment, `weights/actor.dcw` the policy.
+    /// A run folder: its configuration names the environment, `weights/actor.dcw` the policy
+    /// (a run that has not finished: `weights/latest/actor.dcw`, its newest checkpoint's).
     #[arg(long, conflicts_with = "policy", required_unless_present = "policy")]
     pub run: Option<PathBuf>,
+    /// With --run: the actor of the run's best evaluation so far (`weights/best/actor.dcw`).
+    #[arg(long, requires = "run")]
+    pub best: bool,
     /// An exported policy in the core's weight format (needs --env).
     #[arg(long, requires = "env")]
     pub policy: Option<PathBuf>,
@@ -43,6 +50,30 @@ pub struct EvalArgs {
     /// read, the action it sent in environment units, reward, terminated, truncated).
     #[arg(long, value_name = "FILE")]
     pub trajectory: Option<PathBuf>,
+    /// Write each episode's return to FILE (CSV: episode, seed, return, length).
+    #[arg(long, value_name = "FILE")]
+    pub returns: Option<PathBuf>,
+    /// Sample each action from the policy (tanh of a Gaussian draw around the mean, seeded
+    /// by --seed) instead of taking its mean.
+    #[arg(long)]
+    pub stochastic: bool,
+}
+
+/// One episode of `run_episodes`.
+#[derive(Clone, Copy, Debug)]
+struct Episode {
+    seed: u64,
+    ret: f64,
+    length: u64,
+}
+
+/// `--returns`: one row per episode.
+fn write_returns(path: &Path, episodes: &[Episode]) -> anyhow::Result<()> {
+    let mut text = String::from("episode,seed,return,length\n");
+    for (i, e) in episodes.iter().enumerate() {
+        text.push_str(&format!("{i},{},{},{}\n", e.seed, e.ret, e.length));
+    }
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// The per-step CSV of `--trajectory`. Observations are written as the f32 values the policy
@@ -127,33 +158,38 @@ fn load_blob(path: &Path) -> anyhow::Result<Vec<u8>> {
         .map_err(|e| bad_input(format!("cannot read policy {}: {e}", path.display())))
 }
 
-/// Deterministic episodes of the core actor in `env`: (mean, std, returns).
+/// Episodes of the core actor in `env`: its mean action, or with `sample` a draw from the
+/// policy on that generator.
 fn run_episodes(
     actor: &mut Actor<'_>,
     env: &mut dyn Env,
     episodes: usize,
     seed: u64,
+    mut sample: Option<&mut Xoshiro256PlusPlus>,
     mut trajectory: Option<&mut Trajectory>,
-) -> anyhow::Result<Vec<f64>> {
+) -> anyhow::Result<Vec<Episode>> {
     let spec = env.spec().clone();
     let mut obs = vec![0.0f64; spec.obs_dim];
     let mut obs32 = vec![0.0f32; spec.obs_dim];
     let (mut a, mut a_env) = (vec![0.0f32; spec.act_dim], vec![0.0f32; spec.act_dim]);
     let mut a64 = vec![0.0f64; spec.act_dim];
-    let mut returns = Vec::with_capacity(episodes);
+    let mut out = Vec::with_capacity(episodes);
+    let core = |e: dembpo_core::InferenceError| anyhow::anyhow!("core inference: {e}");
     for i in 0..episodes {
-        env.reset_into(Some(seed + EVAL_SEED_OFFSET + i as u64), &mut obs)?;
+        let episode_seed = seed + EVAL_SEED_OFFSET + i as u64;
+        env.reset_into(Some(episode_seed), &mut obs)?;
         let mut ret = 0.0;
+        let mut length = 0;
         for step in 0u64.. {
             for (o, v) in obs32.iter_mut().zip(&obs) {
                 *o = *v as f32;
             }
-            actor
-                .act_deterministic_into(&obs32, &mut a)
-                .map_err(|e| anyhow::anyhow!("core inference: {e}"))?;
-            actor
-                .to_env_units_into(&a, &mut a_env)
-                .map_err(|e| anyhow::anyhow!("core inference: {e}"))?;
+            match sample.as_deref_mut() {
+                Some(rng) => actor.act_sample_into(&obs32, rng, &mut a).map(|_| ()),
+                None => actor.act_deterministic_into(&obs32, &mut a),
+            }
+            .map_err(core)?;
+            actor.to_env_units_into(&a, &mut a_env).map_err(core)?;
             for (d, s) in a64.iter_mut().zip(&a_env) {
                 *d = f64::from(*s);
             }
@@ -162,13 +198,18 @@ fn run_episodes(
                 t.step(i, step, &obs32, &a_env, &info)?;
             }
             ret += info.reward;
+            length = step + 1;
             if info.terminated || info.truncated {
                 break;
             }
         }
-        returns.push(ret);
+        out.push(Episode {
+            seed: episode_seed,
+            ret,
+            length,
+        });
     }
-    Ok(returns)
+    Ok(out)
 }
 
 /// The environment an actor fits: Gymnasium's default observation, or MBPO's truncated one
@@ -198,7 +239,9 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         (Some(run), _) => {
             let cfg = read_config(run)?;
             let opts = cfg.observation.env_options(&cfg.env);
-            (run.join("weights/actor.dcw"), cfg.env, opts)
+            let which = if args.best { Which::Best } else { Which::Final };
+            let dir = run_weights::folder(run, which).map_err(|e| bad_input(e.to_string()))?;
+            (dir.join("actor.dcw"), cfg.env, opts)
         }
         (None, Some(policy)) => (
             policy.clone(),
@@ -207,13 +250,6 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         ),
         (None, None) => unreachable!("clap requires --run or --policy"),
     };
-    if let Some(run) = args.run.as_ref().filter(|_| !blob_path.is_file()) {
-        return Err(bad_input(format!(
-            "{} has no exported policy ({} is missing; runs write it when training ends)",
-            run.display(),
-            blob_path.display()
-        )));
-    }
     let blob = load_blob(&blob_path)?;
     let mut actor = Actor::from_blob(&blob).map_err(|e| {
         bad_input(format!(
@@ -237,22 +273,36 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         )?),
         None => None,
     };
-    let returns = run_episodes(
+    // The draws of --stochastic: their own stream of the evaluation seed.
+    let mut rng = args
+        .stochastic
+        .then(|| rng_stream(args.seed.wrapping_add(EVAL_SEED_OFFSET), Stream::Policy));
+    let episodes = run_episodes(
         &mut actor,
         env.as_mut(),
         args.episodes,
         args.seed,
+        rng.as_mut(),
         trajectory.as_mut(),
     )?;
     if let Some(t) = trajectory {
         t.finish()?;
     }
+    if let Some(path) = &args.returns {
+        write_returns(path, &episodes)?;
+    }
+    let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
     let n = returns.len() as f64;
     let mean = returns.iter().sum::<f64>() / n;
     let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
     println!(
-        "{env_id}: return {mean:.1} ± {std:.1} over {} deterministic episodes (policy {} through dembpo-core, {} bytes)",
+        "{env_id}: return {mean:.1} ± {std:.1} over {} {} episodes (policy {} through dembpo-core, {} bytes)",
         returns.len(),
+        if args.stochastic {
+            "stochastic"
+        } else {
+            "deterministic"
+        },
         blob_path.display(),
         blob.len()
     );

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::{ArgGroup, Args};
 use dembpo::firmware::{self, FirmwareError, NetworkSize};
+use dembpo::rl::run_weights::{self, Which};
 
 use super::bad_input;
 use super::eval::read_config;
@@ -17,9 +18,13 @@ use super::eval::read_config;
     ArgGroup::new("output").required(true).multiple(true).args(["out", "c_array", "sizes"])
 ))]
 pub struct ExportArgs {
-    /// The run folder to export (its weights/, written when training ends).
+    /// The run folder to export: its weights/ when it has finished, else the networks of its
+    /// newest checkpoint (weights/latest/).
     #[arg(long)]
     pub run: Option<PathBuf>,
+    /// With --run: the actor of the run's best evaluation so far (weights/best/).
+    #[arg(long, requires = "run")]
+    pub best: bool,
     /// A checkpoint (RUN/checkpoints/step-N.ckpt) to export instead: the networks at that step.
     #[arg(long, value_name = "FILE")]
     pub checkpoint: Option<PathBuf>,
@@ -51,16 +56,11 @@ impl Networks {
     }
 }
 
-fn from_run(run: &Path) -> anyhow::Result<Networks> {
+fn from_run(run: &Path, which: Which) -> anyhow::Result<Networks> {
     let config = read_config(run)?;
-    let weights = run.join("weights");
+    let weights = run_weights::folder(run, which).map_err(|e| bad_input(e.to_string()))?;
     let mut paths: Vec<PathBuf> = std::fs::read_dir(&weights)
-        .map_err(|_| {
-            bad_input(format!(
-                "{} has no weights/ folder: the run has not finished (export one of its checkpoints with --checkpoint)",
-                run.display()
-            ))
-        })?
+        .with_context(|| format!("cannot read {}", weights.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             matches!(
@@ -84,10 +84,11 @@ fn from_run(run: &Path) -> anyhow::Result<Networks> {
     }
     Ok(Networks {
         source: format!(
-            "run {} ({}, {})",
+            "run {} ({}, {}, {})",
             run.display(),
             config.env,
-            config.algo.name()
+            config.algo.name(),
+            weights.strip_prefix(run).unwrap_or(&weights).display()
         ),
         files,
     })
@@ -107,15 +108,9 @@ fn from_checkpoint(path: &Path) -> anyhow::Result<Networks> {
             config.algo.name()
         )));
     }
-    let metadata = [("env", config.env.as_str()), ("algo", config.algo.name())];
-    let mut files = Vec::with_capacity(2 * nets.len());
-    for n in nets {
-        files.push((
-            format!("{}.safetensors", n.name),
-            dembpo::export::safetensors_bytes(&n.tensors, &metadata),
-        ));
-        files.push((format!("{}.dcw", n.name), n.blob));
-    }
+    let metadata = run_weights::run_metadata(&config, step);
+    let metadata = run_weights::borrowed(&metadata);
+    let files = nets.iter().flat_map(|n| n.files(&metadata)).collect();
     Ok(Networks {
         source: format!(
             "checkpoint {} (step {step}, {}, {})",
@@ -152,7 +147,7 @@ fn write_files(nets: &Networks, out: &Path) -> anyhow::Result<()> {
 
 pub fn export(args: ExportArgs) -> anyhow::Result<()> {
     let nets = match (&args.run, &args.checkpoint) {
-        (Some(run), _) => from_run(run)?,
+        (Some(run), _) => from_run(run, if args.best { Which::Best } else { Which::Final })?,
         (None, Some(path)) => from_checkpoint(path)?,
         (None, None) => unreachable!("clap requires --run or --checkpoint"),
     };

@@ -6,6 +6,8 @@
 //! - [`config`]: the run configuration (defaults ← TOML file ← `key=value` overrides).
 //! - [`run_dir`]: the run folder (`config.toml`, CSV logs).
 //! - [`checkpoint_export`]: a checkpoint's networks, exported as a finished run exports them.
+//! - [`run_weights`]: `weights/latest/` with each checkpoint, `weights/best/` at each new best
+//!   evaluation, and which of a run's weight folders a command reads.
 //! - [`train`]: the interaction loop, evaluation and the [`train::Learner`] hook that the
 //!   algorithms implement.
 
@@ -14,6 +16,7 @@ pub mod config;
 pub mod model_based;
 pub mod replay;
 pub mod run_dir;
+pub mod run_weights;
 pub mod sac;
 pub mod train;
 

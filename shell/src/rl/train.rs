@@ -766,6 +766,7 @@ struct Parts<'a> {
 /// is no longer finite (the previous checkpoint then stays the newest good one).
 fn write_checkpoint(
     run: &RunDir,
+    config: &TrainConfig,
     config_text: &str,
     parts: &Parts<'_>,
     finished: bool,
@@ -790,11 +791,11 @@ fn write_checkpoint(
     });
     w.scope("learner", |w| parts.learner.save_state(w));
     let dir = run.path().join(checkpoint::DIR);
-    Ok(checkpoint::write(
-        &dir,
-        parts.state.step,
-        &w.into_payload(),
-    )?)
+    let path = checkpoint::write(&dir, parts.state.step, &w.into_payload())?;
+    // Beside each checkpoint, its networks as files (weights/latest/).
+    let spec = parts.env.spec();
+    super::run_weights::write_latest(run.path(), config, spec, parts.learner, parts.state.step)?;
+    Ok(path)
 }
 
 /// Trains `config` on `env` (made from `config.env`) into `run` (which already holds
@@ -969,6 +970,9 @@ pub fn train_with_learner(
                 Cell::Float(e.max),
                 Cell::Float(e.mean_length),
             ])?;
+            if super::run_weights::is_new_best(&st.evals, e.mean) {
+                super::run_weights::write_best(run.path(), config, &spec, &*learner, step, e.mean)?;
+            }
             st.evals.push((step, e.mean));
             bar.set_message(format!("eval {:.1} @ {step}", e.mean));
             if config
@@ -990,7 +994,7 @@ pub fn train_with_learner(
                 replay: &replay,
                 learner: &*learner,
             };
-            let path = write_checkpoint(run, &config_text, &parts, false)
+            let path = write_checkpoint(run, config, &config_text, &parts, false)
                 .map_err(|e| e.at_step(step, &last_checkpoint))?;
             last_checkpoint = Some(path.clone());
             if signal != 0 {
@@ -1017,23 +1021,20 @@ pub fn train_with_learner(
             replay: &replay,
             learner: &*learner,
         };
-        write_checkpoint(run, &config_text, &parts, true)
+        write_checkpoint(run, config, &config_text, &parts, true)
             .map_err(|e| e.at_step(st.step, &last_checkpoint))?;
     }
     // The trained networks, in the core's format and as safetensors.
     let nets = learner.export(&spec)?;
     if !nets.is_empty() {
         let dir = run.path().join("weights");
-        crate::export::write_network_files(
-            &dir,
-            &nets,
-            &[("env", &config.env), ("algo", config.algo.name())],
-        )
-        .map_err(|source| RunDirError::Io {
-            what: "cannot write weights into",
-            path: dir.clone(),
-            source,
-        })?;
+        let meta = super::run_weights::run_metadata(config, st.step);
+        crate::export::write_network_files(&dir, &nets, &super::run_weights::borrowed(&meta))
+            .map_err(|source| RunDirError::Io {
+                what: "cannot write weights into",
+                path: dir.clone(),
+                source,
+            })?;
     }
     Ok(Summary {
         steps: st.step,
