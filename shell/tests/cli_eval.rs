@@ -304,7 +304,7 @@ fn firmware_exports(run: &Path, out: &Path) {
             "--c-array",
             arrays.to_str().unwrap(),
         ],
-        "has no weights/ folder: the run has not finished (export one of its checkpoints with --checkpoint)",
+        "has no exported networks: the run has not reached its first checkpoint (weights/latest/ is written with each one; export a checkpoint with --checkpoint FILE)",
     );
     let mut bytes = std::fs::read(&ckpt).unwrap();
     let mid = bytes.len() / 2;

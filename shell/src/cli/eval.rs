@@ -34,7 +34,7 @@ pub struct EvalArgs {
     #[arg(long, conflicts_with = "policy", required_unless_present = "policy")]
     pub run: Option<PathBuf>,
     /// With --run: the actor of the run's best evaluation so far (`weights/best/actor.dcw`).
-    #[arg(long, requires = "run")]
+    #[arg(long, conflicts_with = "policy")]
     pub best: bool,
     /// An exported policy in the core's weight format (needs --env).
     #[arg(long, requires = "env")]

@@ -23,7 +23,7 @@ pub struct ExportArgs {
     #[arg(long)]
     pub run: Option<PathBuf>,
     /// With --run: the actor of the run's best evaluation so far (weights/best/).
-    #[arg(long, requires = "run")]
+    #[arg(long, conflicts_with = "checkpoint")]
     pub best: bool,
     /// A checkpoint (RUN/checkpoints/step-N.ckpt) to export instead: the networks at that step.
     #[arg(long, value_name = "FILE")]
