@@ -9,4 +9,5 @@ pub mod model;
 pub mod nn;
 pub mod report;
 pub mod rl;
+pub mod slurm;
 pub mod util;

@@ -1,6 +1,7 @@
 //! `dembpo experiment compare|ablation|weighting`: the paper's three studies as many training
 //! runs, each its own process and run folder `<out>/<variant>/seed<k>/`, at most `--jobs` at
-//! once. A run that finished is marked with `.complete`; running the same command again skips
+//! once (or, with `--backend slurm`, one Slurm job array: see `slurm.rs`). A run that finished
+//! has written `.complete`; running the same command again skips
 //! those, resumes interrupted ones from their newest checkpoint (a run stopped by Ctrl-C writes
 //! one) and starts missing ones, so an interrupted experiment picks up
 //! where it stopped. At the end the learning curves and the results table are written into
@@ -20,6 +21,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use super::bad_input;
+
+mod slurm;
+mod status;
+
+pub use status::{ExperimentCommand, run_command};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -92,6 +98,8 @@ pub struct ExperimentArgs {
     /// Extra `--set key=value` for every run (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    #[command(flatten)]
+    pub backend: slurm::BackendArgs,
 }
 
 /// What `<out>/experiment.toml` records, so a second invocation can tell it is the same
@@ -105,8 +113,6 @@ struct Plan {
     variants: Vec<String>,
     sets: Vec<String>,
 }
-
-const COMPLETE: &str = ".complete";
 
 struct Job {
     label: &'static str,
@@ -156,7 +162,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         return Err(bad_input("--jobs must be at least 1"));
     }
     let threads = (cores / jobs).clamp(1, 4);
-    let study_name = format!("{:?}", args.study).to_lowercase();
+    let study_name = study_name(args.study);
     let out = args
         .out
         .clone()
@@ -170,6 +176,10 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         sets: args.sets.clone(),
     };
     check_or_write_plan(&out, &plan)?;
+    if let Some(sbatch) = args.backend.slurm()? {
+        return slurm::submit(&args, &sbatch, &out, &plan, &variants);
+    }
+    slurm::refuse_if_queued(&out)?;
 
     // Every run of the plan; finished ones are skipped, interrupted ones resume from their
     // newest checkpoint (or start afresh when they had written none).
@@ -178,7 +188,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     for v in &variants {
         for seed in 0..args.seeds {
             let dir = out.join(v.label).join(format!("seed{seed}"));
-            if dir.join(COMPLETE).is_file() {
+            if dembpo::rl::run_dir::is_complete(&dir) {
                 skipped += 1;
                 continue;
             }
@@ -209,23 +219,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
                 eprintln!("restarting interrupted run {}", dir.display());
             }
             let mut a: Vec<String> = vec!["train".into()];
-            a.extend(v.args.iter().map(|s| s.to_string()));
-            a.extend([
-                "--env".into(),
-                args.env.clone(),
-                "--steps".into(),
-                args.steps.to_string(),
-                "--seed".into(),
-                seed.to_string(),
-                "--quiet".into(),
-                "--out".into(),
-                dir.display().to_string(),
-                "--set".into(),
-                format!("threads={threads}"),
-            ]);
-            for s in &args.sets {
-                a.extend(["--set".into(), s.clone()]);
-            }
+            a.extend(train_args(v, &args, seed, &dir, threads));
             queue.push_back(Job {
                 label: v.label,
                 seed,
@@ -309,7 +303,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
                 let r = running.swap_remove(i);
                 let secs = r.started.elapsed().as_secs();
                 if status.success() {
-                    std::fs::write(r.job.dir.join(COMPLETE), format!("finished in {secs} s\n"))?;
+                    // (the run has written its completion marker)
                     say(
                         &bar,
                         format!(
@@ -396,14 +390,52 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             parts.join(", ")
         );
     }
+    report(&out, &plan)
+}
+
+/// The `dembpo train` arguments (after `train`) of run `seed` of variant `v` in `dir`, the same
+/// whichever backend runs it.
+fn train_args(
+    v: &Variant,
+    args: &ExperimentArgs,
+    seed: u64,
+    dir: &Path,
+    threads: usize,
+) -> Vec<String> {
+    let mut a: Vec<String> = v.args.iter().map(|s| s.to_string()).collect();
+    a.extend([
+        "--env".into(),
+        args.env.clone(),
+        "--steps".into(),
+        args.steps.to_string(),
+        "--seed".into(),
+        seed.to_string(),
+        "--quiet".into(),
+        "--out".into(),
+        dir.display().to_string(),
+        "--set".into(),
+        format!("threads={threads}"),
+    ]);
+    for s in &args.sets {
+        a.extend(["--set".into(), s.clone()]);
+    }
+    a
+}
+
+/// The learning curves and the results table of the experiment in `out` (as `dembpo plot <out>`).
+fn report(out: &Path, plan: &Plan) -> anyhow::Result<()> {
     super::plot::run(super::plot::PlotArgs {
-        dirs: vec![out.clone()],
-        out: Some(out.clone()),
-        title: format!("{study_name}: {}", args.env),
+        dirs: vec![out.to_path_buf()],
+        out: Some(out.to_path_buf()),
+        title: format!("{}: {}", study_name(plan.study), plan.env),
         reference: None,
         reference_label: "reference".into(),
         until: None,
     })
+}
+
+fn study_name(study: Study) -> String {
+    format!("{study:?}").to_lowercase()
 }
 
 /// A line above the progress bar, or on stderr when there is no bar to draw (not a terminal), so

@@ -31,8 +31,9 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Learning curves (PNG) and a results table (Markdown) from run or experiment folders.
     Plot(plot::PlotArgs),
-    /// Run one of the paper's studies (many seeds and variants, resumable) and plot it.
-    Experiment(experiment::ExperimentArgs),
+    /// Run one of the paper's studies (many seeds and variants, resumable; here or on Slurm) and
+    /// plot it; `experiment status DIR` and `experiment collect DIR` look at one.
+    Experiment(experiment::ExperimentCommand),
     /// Evaluate a trained policy through dembpo-core's inference (deterministic, mean ± std).
     Eval(eval::EvalArgs),
     /// A run's networks out: core weight format (.dcw), safetensors, const C arrays for
@@ -57,7 +58,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Env { command } => env_cmd::run(command),
         Command::Train(args) => train::run(args),
         Command::Plot(args) => plot::run(args),
-        Command::Experiment(args) => experiment::run(args),
+        Command::Experiment(args) => experiment::run_command(args),
         Command::Eval(args) => eval::eval(args),
         Command::Export(args) => export::export(args),
         Command::Config {
@@ -132,7 +133,7 @@ pub fn interruption(err: &anyhow::Error) -> Option<i32> {
         })
 }
 
-/// 2 for bad input, 128 + the signal for an interrupted run (130 SIGINT, 143 SIGTERM), else 1.
+/// 2 for bad input, 128 + the signal for an interrupted run (130 SIGINT, 143 SIGTERM, 138 SIGUSR1), else 1.
 pub fn exit_code(err: &anyhow::Error) -> u8 {
     if let Some(signal) = interruption(err) {
         return u8::try_from(128 + signal).unwrap_or(1);

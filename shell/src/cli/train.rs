@@ -6,9 +6,12 @@
 //! the learner's metrics averaged over the updates since the previous row) and `eval.csv`.
 //!
 //! Checkpoints go to `checkpoints/` every `train.checkpoint_interval` steps, at the end, and on
-//! SIGINT or SIGTERM (then the run stops with exit code 130 or 143; a second signal exits at
-//! once, leaving the checkpoints already written intact). `--resume DIR` continues a run from
-//! its newest checkpoint, byte for byte as if it had never stopped.
+//! SIGINT, SIGTERM or SIGUSR1 (then the run stops with exit code 130, 143 or 138; a second signal
+//! exits at once, leaving the checkpoints already written intact; SIGUSR1 is what a Slurm job
+//! asks for before its time limit). `--resume DIR` continues a run from its newest checkpoint,
+//! byte for byte as if it had never stopped. A finished run writes `.complete` last.
+//! `--continue` (with `--out`) is for schedulers that start the same task again: it starts the
+//! run, continues it, or does nothing if it has finished (see `continue_run`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -22,6 +25,8 @@ use dembpo::rl::train;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::bad_input;
+
+mod continue_run;
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
@@ -67,6 +72,11 @@ pub struct TrainArgs {
     /// With --resume: the checkpoint to continue from (default: the newest in DIR/checkpoints).
     #[arg(long, value_name = "FILE", requires = "resume")]
     pub checkpoint: Option<PathBuf>,
+    /// For a job scheduler that may start the same command again (a requeued Slurm task): start
+    /// the run in --out, or continue it from its newest checkpoint, or do nothing when it has
+    /// finished. The other flags must describe the run the folder holds.
+    #[arg(long = "continue", requires = "out", conflicts_with = "resume")]
+    pub continue_run: bool,
 }
 
 fn whole_number(s: &str) -> Result<u64, String> {
@@ -130,13 +140,13 @@ pub fn resolve_config(args: &TrainArgs) -> anyhow::Result<config::TrainConfig> {
     Ok(config)
 }
 
-/// SIGINT and SIGTERM set the returned flag to their number, which the loop polls after every
-/// step; a second one while the first is being handled exits at once (130 / 143).
+/// SIGINT, SIGTERM and SIGUSR1 set the returned flag to their number, which the loop polls after
+/// every step; a second one while the first is being handled exits at once (130 / 143 / 138).
 fn install_signal_handlers() -> anyhow::Result<Arc<AtomicUsize>> {
-    use signal_hook::consts::{SIGINT, SIGTERM};
+    use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};
     let stop = Arc::new(AtomicUsize::new(0));
     let seen = Arc::new(AtomicBool::new(false));
-    for (signal, code) in [(SIGINT, 130), (SIGTERM, 143)] {
+    for (signal, code) in [(SIGINT, 130), (SIGTERM, 143), (SIGUSR1, 138)] {
         // Handlers run in registration order: the exit checks whether one came before.
         signal_hook::flag::register_conditional_shutdown(signal, code, seen.clone())
             .and_then(|_| signal_hook::flag::register(signal, seen.clone()))
@@ -145,7 +155,7 @@ fn install_signal_handlers() -> anyhow::Result<Arc<AtomicUsize>> {
     }
     // The loop only looks at the flag between steps, and a model round can take minutes: say at
     // once that the signal arrived and what happens next (woken by the signal itself).
-    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGUSR1])
         .context("cannot install the signal handlers")?;
     std::thread::Builder::new()
         .name("signal-notice".into())
@@ -166,11 +176,33 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if let Some(dir) = &args.resume {
         return resume(&args, dir, fault);
     }
-    let mut config = resolve_config(&args)?;
-    let mut env = dembpo::rl::train::make_config_env(&config)?;
-    let spec = env.spec().clone();
-    config.resolve_for_env(spec.act_dim);
+    if args.continue_run {
+        return continue_run::run(&args, fault);
+    }
+    let (config, env) = new_run_config(&args)?;
+    start(&args, config, env, fault)
+}
+
+/// The configuration a new run of `args` trains with, resolved for its environment and
+/// validated, and that environment.
+fn new_run_config(
+    args: &TrainArgs,
+) -> anyhow::Result<(config::TrainConfig, Box<dyn dembpo::env::Env>)> {
+    let mut config = resolve_config(args)?;
+    let env = dembpo::rl::train::make_config_env(&config)?;
+    config.resolve_for_env(env.spec().act_dim);
     config.validate().map_err(config_error)?;
+    Ok((config, env))
+}
+
+/// A new run of `config` (from [`new_run_config`]) in `--out`.
+fn start(
+    args: &TrainArgs,
+    config: config::TrainConfig,
+    mut env: Box<dyn dembpo::env::Env>,
+    fault: Option<train::Fault>,
+) -> anyhow::Result<()> {
+    let spec = env.spec().clone();
     if config.algo.is_model_based() {
         // before the run folder exists: a refused run leaves nothing behind
         config
@@ -228,6 +260,17 @@ fn resume(args: &TrainArgs, dir: &Path, fault: Option<train::Fault>) -> anyhow::
             point.meta.step
         )));
     }
+    resume_from(point, dir, args.quiet, fault)
+}
+
+/// Continues the run in `dir` from `point` (a checkpoint of it that is not its final one).
+fn resume_from(
+    point: train::ResumePoint,
+    dir: &Path,
+    quiet: bool,
+    fault: Option<train::Fault>,
+) -> anyhow::Result<()> {
+    let path = point.path.clone();
     let config_path = dir.join("config.toml");
     let on_disk = std::fs::read_to_string(&config_path)
         .map_err(|e| bad_input(format!("cannot read {}: {e}", config_path.display())))?;
@@ -243,7 +286,7 @@ fn resume(args: &TrainArgs, dir: &Path, fault: Option<train::Fault>) -> anyhow::
     config.validate().map_err(config_error)?;
     let mut env = dembpo::rl::train::make_config_env(&config)?;
     let run = RunDir::reopen(dir, point.meta.csv.clone())?;
-    if !args.quiet {
+    if !quiet {
         println!(
             "resuming {} from {} (step {} of {})",
             dir.display(),
@@ -257,7 +300,7 @@ fn resume(args: &TrainArgs, dir: &Path, fault: Option<train::Fault>) -> anyhow::
         resume: Some(point),
         fault,
     };
-    run_training(&config, &run, env.as_mut(), args.quiet, &control)
+    run_training(&config, &run, env.as_mut(), quiet, &control)
 }
 
 /// The progress bar, the loop, and the closing line.

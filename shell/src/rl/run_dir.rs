@@ -46,6 +46,14 @@ fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> RunDirE
     move |source| RunDirError::Io { what, path, source }
 }
 
+/// The completion marker: present once the run has finished (see [`RunDir::mark_complete`]).
+pub const COMPLETE: &str = ".complete";
+
+/// Whether the run in `dir` has finished (its completion marker is there).
+pub fn is_complete(dir: &Path) -> bool {
+    dir.join(COMPLETE).is_file()
+}
+
 /// Byte lengths of the CSV logs of a run folder, by file name.
 pub type CsvLengths = BTreeMap<String, u64>;
 
@@ -108,6 +116,13 @@ impl RunDir {
         let text = toml::to_string(config).map_err(|e| RunDirError::Config(e.to_string()))?;
         let path = self.path.join("config.toml");
         fs::write(&path, text).map_err(io("cannot write", &path))
+    }
+
+    /// Writes the completion marker ([`COMPLETE`]): the run reached step `step` of its budget and
+    /// everything it writes at its end is on disk.
+    pub fn mark_complete(&self, step: u64) -> Result<(), RunDirError> {
+        let path = self.path.join(COMPLETE);
+        fs::write(&path, format!("finished at step {step}\n")).map_err(io("cannot write", &path))
     }
 
     /// Creates `name` with the given header (when resuming: reopens it at its checkpointed

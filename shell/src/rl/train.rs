@@ -69,7 +69,7 @@ pub enum TrainError {
         step: Option<u64>,
         last_checkpoint: Option<PathBuf>,
     },
-    /// SIGINT or SIGTERM: a checkpoint was written and the run stopped.
+    /// SIGINT, SIGTERM or SIGUSR1: a checkpoint was written and the run stopped.
     #[error(
         "interrupted by {} at step {step}; checkpoint {} written; continue with: dembpo train --resume {}",
         signal_name(*signal), checkpoint.display(), run.display()
@@ -106,11 +106,12 @@ impl TrainError {
     }
 }
 
-/// `SIGINT`, `SIGTERM` or the number.
+/// `SIGINT`, `SIGTERM`, `SIGUSR1` or the number.
 pub fn signal_name(signal: i32) -> String {
     match signal {
-        2 => "SIGINT".into(),
-        15 => "SIGTERM".into(),
+        signal_hook::consts::SIGINT => "SIGINT".into(),
+        signal_hook::consts::SIGTERM => "SIGTERM".into(),
+        signal_hook::consts::SIGUSR1 => "SIGUSR1".into(),
         s => format!("signal {s}"),
     }
 }
@@ -1036,6 +1037,8 @@ pub fn train_with_learner(
                 source,
             })?;
     }
+    // last, so that the marker means everything above is on disk
+    run.mark_complete(st.step)?;
     Ok(Summary {
         steps: st.step,
         first_step,

@@ -1,0 +1,357 @@
+//! `dembpo experiment status DIR` and `dembpo experiment collect DIR`, for experiments of either
+//! backend: what each run is doing (from Slurm's queue when the experiment was submitted there,
+//! and from the run folders and their logs), and the plots and table once every run is done.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use dembpo::rl::run_dir;
+use dembpo::slurm::queue::{self, Queued};
+
+use super::slurm::{self as backend, Submission};
+use super::{ExperimentArgs, Plan, bad_input, log_path, report};
+
+/// `dembpo experiment`: run a study (`<STUDY> --steps N …`), or look at one (`status DIR`,
+/// `collect DIR`). Written out rather than derived because clap's derive cannot make an
+/// optional flattened group of a struct that itself flattens one (the backend's flags).
+#[derive(Debug)]
+pub enum ExperimentCommand {
+    Run(Box<ExperimentArgs>),
+    Look(Action),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Action {
+    /// Each run's state (pending, running, done, failed, interrupted), its Slurm job and its last
+    /// evaluation.
+    Status {
+        /// The experiment folder (its --out).
+        dir: PathBuf,
+    },
+    /// Write the learning curves (curves.png) and the results table (results.md) once every run
+    /// is done.
+    Collect {
+        /// The experiment folder (its --out).
+        dir: PathBuf,
+    },
+}
+
+impl clap::FromArgMatches for ExperimentCommand {
+    fn from_arg_matches(m: &clap::ArgMatches) -> Result<Self, clap::Error> {
+        if m.subcommand_name().is_some() {
+            Action::from_arg_matches(m).map(Self::Look)
+        } else {
+            ExperimentArgs::from_arg_matches(m).map(|a| Self::Run(Box::new(a)))
+        }
+    }
+    fn update_from_arg_matches(&mut self, m: &clap::ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(m)?;
+        Ok(())
+    }
+}
+
+impl Args for ExperimentCommand {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        let cmd = ExperimentArgs::augment_args(cmd);
+        Action::augment_subcommands(cmd)
+            .args_conflicts_with_subcommands(true)
+            .subcommand_negates_reqs(true)
+    }
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        Self::augment_args(cmd)
+    }
+}
+
+pub fn run_command(cmd: ExperimentCommand) -> anyhow::Result<()> {
+    match cmd {
+        ExperimentCommand::Look(Action::Status { dir }) => status(&dir),
+        ExperimentCommand::Look(Action::Collect { dir }) => collect(&dir),
+        ExperimentCommand::Run(args) => super::run(*args),
+    }
+}
+
+/// A run of the plan: its array index, variant, seed and folder.
+#[derive(Debug, Clone)]
+pub struct PlannedRun {
+    pub index: usize,
+    pub label: String,
+    pub seed: u64,
+    pub dir: PathBuf,
+}
+
+impl PlannedRun {
+    pub fn name(&self) -> String {
+        format!("{}/seed{}", self.label, self.seed)
+    }
+}
+
+/// Every run of `plan`, in array order: index `seed × variants + variant`, so that seeds added
+/// later get new indices and the runs already there keep theirs.
+pub fn planned_runs(out: &Path, plan: &Plan) -> Vec<PlannedRun> {
+    let n = plan.variants.len();
+    (0..plan.seeds)
+        .flat_map(|seed| {
+            plan.variants.iter().enumerate().map(move |(i, label)| {
+                let dir = out.join(label).join(format!("seed{seed}"));
+                PlannedRun {
+                    index: usize::try_from(seed).unwrap_or(usize::MAX) * n + i,
+                    label: label.clone(),
+                    seed,
+                    dir,
+                }
+            })
+        })
+        .collect()
+}
+
+fn read_plan(dir: &Path) -> anyhow::Result<Plan> {
+    let path = dir.join("experiment.toml");
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        bad_input(format!(
+            "{} is not an experiment folder (cannot read {}: {e})",
+            dir.display(),
+            path.display()
+        ))
+    })?;
+    toml::from_str(&text)
+        .map_err(|e| bad_input(format!("{} is not an experiment plan: {e}", path.display())))
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum State {
+    Pending(String),
+    Running,
+    Done,
+    /// Stopped at a checkpoint by a signal; running the command again continues it.
+    Interrupted,
+    Failed(String),
+    /// Slurm's queue could not be read.
+    Unknown,
+}
+
+impl State {
+    fn word(&self) -> &'static str {
+        match self {
+            State::Pending(_) => "pending",
+            State::Running => "running",
+            State::Done => "done",
+            State::Interrupted => "interrupted",
+            State::Failed(_) => "failed",
+            State::Unknown => "unknown",
+        }
+    }
+}
+
+struct RunStatus {
+    run: PlannedRun,
+    state: State,
+    /// `job_task` of the newest submission that holds it.
+    job: Option<String>,
+}
+
+/// The last line of `path` that `keep` accepts.
+fn last_line(path: &Path, keep: impl Fn(&str) -> bool) -> Option<String> {
+    let text = std::fs::read_to_string(path).ok()?;
+    text.lines()
+        .rev()
+        .find(|l| keep(l.trim()))
+        .map(|l| l.trim().to_string())
+}
+
+/// How a run that is no longer running and not done ended, from its log.
+fn ended(dir: &Path) -> State {
+    let log = log_path(dir);
+    // dembpo's last word: an error, or the interruption notice
+    match last_line(&log, |l| !l.is_empty() && !l.starts_with("== ")) {
+        Some(l) if l.starts_with("interrupted by ") => State::Interrupted,
+        Some(l) if l.starts_with("error: ") => State::Failed(l),
+        _ => State::Failed(format!("it ended without finishing; see {}", log.display())),
+    }
+}
+
+fn statuses(runs: &[PlannedRun], subs: &[Submission], queued: Option<&[Queued]>) -> Vec<RunStatus> {
+    runs.iter()
+        .map(|r| {
+            let sub = subs.iter().rev().find(|s| s.tasks.contains(&r.index));
+            let in_queue = queued.and_then(|q| q.iter().find(|t| t.task == r.index));
+            let job = in_queue
+                .map(|q| q.id.clone())
+                .or_else(|| sub.map(|s| format!("{}_{}", s.job, r.index)));
+            // the queue was read first: a run that left it and is not done will not be done
+            let state = if run_dir::is_complete(&r.dir) {
+                State::Done
+            } else if subs.is_empty() {
+                // a local experiment
+                if !r.dir.exists() {
+                    State::Pending("not started".into())
+                } else {
+                    match ended(&r.dir) {
+                        State::Failed(why) if why.starts_with("it ended") => State::Running,
+                        s => s,
+                    }
+                }
+            } else if let Some(q) = in_queue {
+                if q.is_running() {
+                    State::Running
+                } else {
+                    State::Pending(q.reason.clone())
+                }
+            } else if queued.is_none() {
+                State::Unknown
+            } else if sub.is_none() {
+                State::Pending("not submitted".into())
+            } else {
+                ended(&r.dir)
+            };
+            RunStatus {
+                run: r.clone(),
+                state,
+                job,
+            }
+        })
+        .collect()
+}
+
+/// The newest step of a run (its progress.csv's last row) and its last evaluation.
+fn progress(dir: &Path) -> (String, String) {
+    let step = last_line(&dir.join("progress.csv"), |l| !l.is_empty())
+        .and_then(|l| l.split(',').next().and_then(|s| s.parse::<u64>().ok()))
+        .map_or("-".to_string(), |s| s.to_string());
+    let eval = dembpo::report::runs::Run::load(dir)
+        .ok()
+        .and_then(|r| r.returns.last().copied().zip(r.steps.last().copied()))
+        .map_or("-".to_string(), |(ret, s)| format!("{ret:.1} at step {s}"));
+    (step, eval)
+}
+
+/// What `status` and `collect` look at.
+struct Overview {
+    plan: Plan,
+    subs: Vec<Submission>,
+    runs: Vec<RunStatus>,
+    /// Set when Slurm's queue could not be read.
+    note: Option<String>,
+}
+
+/// The states of every run of the experiment in `dir`.
+fn experiment_status(dir: &Path) -> anyhow::Result<Overview> {
+    let plan = read_plan(dir)?;
+    let subs = backend::submissions(dir)?;
+    let jobs: Vec<u64> = subs.iter().map(|s| s.job).collect();
+    let (queued, note) = match queue::queued(&jobs) {
+        Ok(q) => (Some(q), None),
+        Err(e) => (None, Some(format!("Slurm's queue is unavailable: {e}"))),
+    };
+    let runs = statuses(&planned_runs(dir, &plan), &subs, queued.as_deref());
+    Ok(Overview {
+        plan,
+        subs,
+        runs,
+        note,
+    })
+}
+
+fn summary(all: &[RunStatus]) -> String {
+    let mut parts = Vec::new();
+    for word in [
+        "done",
+        "running",
+        "pending",
+        "interrupted",
+        "failed",
+        "unknown",
+    ] {
+        let n = all.iter().filter(|s| s.state.word() == word).count();
+        if n > 0 || word == "done" {
+            parts.push(format!("{n} {word}"));
+        }
+    }
+    parts.join(", ")
+}
+
+fn status(dir: &Path) -> anyhow::Result<()> {
+    use std::fmt::Write as _;
+    let Overview {
+        plan,
+        subs,
+        runs: all,
+        note,
+    } = experiment_status(dir)?;
+    let backend = if subs.is_empty() {
+        "local".to_string()
+    } else {
+        let jobs: Vec<String> = subs.iter().map(|s| s.job.to_string()).collect();
+        format!("Slurm job(s) {}", jobs.join(", "))
+    };
+    // `write!` into a String cannot fail
+    let mut o = String::new();
+    let _ = writeln!(
+        o,
+        "{} on {}, {} runs ({backend}): {}",
+        super::study_name(plan.study),
+        plan.env,
+        all.len(),
+        summary(&all)
+    );
+    if let Some(note) = note {
+        let _ = writeln!(o, "note: {note}");
+    }
+    let width = all
+        .iter()
+        .map(|s| s.run.name().len())
+        .max()
+        .unwrap_or(3)
+        .max(3);
+    let _ = writeln!(
+        o,
+        "{:width$}  {:11}  {:10}  {:>7}  last evaluation",
+        "run", "state", "job", "step"
+    );
+    for s in &all {
+        let (step, eval) = progress(&s.run.dir);
+        let detail = match &s.state {
+            State::Pending(why) if why != "None" => format!("  ({why})"),
+            State::Failed(why) => format!("  ({why})"),
+            _ => String::new(),
+        };
+        let _ = writeln!(
+            o,
+            "{:width$}  {:11}  {:10}  {:>7}  {eval}{detail}",
+            s.run.name(),
+            s.state.word(),
+            s.job.as_deref().unwrap_or("-"),
+            step
+        );
+    }
+    // a reader that stops early (`| head`) is not an error
+    match std::io::Write::write_all(&mut std::io::stdout().lock(), o.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
+}
+
+fn collect(dir: &Path) -> anyhow::Result<()> {
+    let Overview {
+        plan,
+        runs: all,
+        note,
+        ..
+    } = experiment_status(dir)?;
+    let not_done: Vec<String> = all
+        .iter()
+        .filter(|s| s.state != State::Done)
+        .map(|s| format!("{} {}", s.run.name(), s.state.word()))
+        .collect();
+    if !not_done.is_empty() {
+        anyhow::bail!(
+            "{} of {} runs are not done ({}){}; `dembpo experiment status {}` shows them",
+            not_done.len(),
+            all.len(),
+            not_done.join(", "),
+            note.map(|n| format!("; {n}")).unwrap_or_default(),
+            dir.display()
+        );
+    }
+    report(dir, &plan).with_context(|| format!("writing the plots of {}", dir.display()))
+}

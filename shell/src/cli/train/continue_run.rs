@@ -1,0 +1,97 @@
+//! `dembpo train … --out DIR --continue`: one command that a job scheduler can start as often as
+//! it likes (a Slurm array task after a requeue, a node failure, or a second submission) and
+//! that always does the right thing with the run folder:
+//!
+//! - finished (its `.complete` is there): nothing to do, exit 0;
+//! - a checkpoint of this run: continue from the newest one that is not final (byte for byte as
+//!   if it had never stopped);
+//! - this run's `config.toml` but no checkpoint (stopped before its first one): start again;
+//! - no folder, or an empty one: start.
+//!
+//! A folder that holds another run (its `config.toml` differs from what the flags resolve to,
+//! the GEMM thread count aside, which changes no result) is refused and left as it is.
+
+use std::path::Path;
+
+use anyhow::Context;
+use dembpo::rl::config::TrainConfig;
+use dembpo::rl::run_dir::{self, COMPLETE};
+use dembpo::rl::train;
+
+use super::{TrainArgs, bad_input, new_run_config, resume_from, start};
+
+pub(super) fn run(args: &TrainArgs, fault: Option<train::Fault>) -> anyhow::Result<()> {
+    let dir = args
+        .out
+        .as_deref()
+        .expect("clap requires --out with --continue");
+    if run_dir::is_complete(dir) {
+        let marker = std::fs::read_to_string(dir.join(COMPLETE)).unwrap_or_default();
+        println!(
+            "{}: {}; nothing to do",
+            dir.display(),
+            marker.trim().trim_end_matches('.')
+        );
+        return Ok(());
+    }
+    let (config, env) = new_run_config(args)?;
+    let config_path = dir.join("config.toml");
+    if config_path.is_file() {
+        check_same_run(dir, &config_path, &config)?;
+        if let Some(point) = newest_unfinished_checkpoint(dir)? {
+            // said even with --quiet: a scheduler's log should show where each start began
+            eprintln!(
+                "continuing {} from its checkpoint at step {}",
+                dir.display(),
+                point.meta.step
+            );
+            return resume_from(point, dir, args.quiet, fault);
+        }
+        // Started, but stopped before its first checkpoint: what it wrote is written again.
+        eprintln!(
+            "{} holds this run without a checkpoint to continue from; starting it again",
+            dir.display()
+        );
+        std::fs::remove_dir_all(dir)
+            .with_context(|| format!("cannot clear {} to start again", dir.display()))?;
+    }
+    start(args, config, env, fault)
+}
+
+/// Refuses a folder whose `config.toml` is not the configuration these flags resolve to.
+fn check_same_run(dir: &Path, config_path: &Path, config: &TrainConfig) -> anyhow::Result<()> {
+    let on_disk = std::fs::read_to_string(config_path)
+        .with_context(|| format!("cannot read {}", config_path.display()))?;
+    let other = || {
+        bad_input(format!(
+            "{} holds another run: its config.toml differs from the configuration these flags give (compare it with `dembpo config show` of the same flags); choose another --out",
+            dir.display()
+        ))
+    };
+    let theirs: TrainConfig = toml::from_str(&on_disk).map_err(|_| other())?;
+    // the thread count changes no result, and a task may be given other CPUs when it runs again
+    let ours = TrainConfig {
+        threads: theirs.threads,
+        ..config.clone()
+    };
+    if toml::to_string(&ours)? != on_disk {
+        return Err(other());
+    }
+    Ok(())
+}
+
+/// The newest checkpoint to continue from: not the final one (a run that wrote its final
+/// checkpoint but not its completion marker stopped while writing its weights; it repeats its
+/// last stretch from the one before), and readable (a damaged file is passed over, loudly).
+fn newest_unfinished_checkpoint(dir: &Path) -> anyhow::Result<Option<train::ResumePoint>> {
+    let ckpt_dir = dir.join(dembpo::checkpoint::DIR);
+    let all = dembpo::checkpoint::list(&ckpt_dir).map_err(|e| bad_input(e.to_string()))?;
+    for (_, path) in all.iter().rev() {
+        match train::ResumePoint::read(path) {
+            Ok(point) if !point.meta.finished => return Ok(Some(point)),
+            Ok(_) => {}
+            Err(e) => eprintln!("passing over checkpoint {}: {e}", path.display()),
+        }
+    }
+    Ok(None)
+}
