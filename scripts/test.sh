@@ -14,8 +14,10 @@ cpu_model=$(lscpu 2>/dev/null | sed -n 's/^Model name:[[:space:]]*//p' | head -n
 cpu_model=${cpu_model:-$(uname -m)}
 if grep -qw avx512f /proc/cpuinfo 2>/dev/null; then cpu_model+=", AVX-512"
 elif grep -qw avx2 /proc/cpuinfo 2>/dev/null; then cpu_model+=", AVX2, no AVX-512"; fi
+slurm_started=
 report_time() {
   local status=$? elapsed=$(( $(date +%s) - suite_start ))
+  if [ -n "$slurm_started" ]; then scripts/slurm-dev.sh down || true; fi
   printf '\n==> test suite: %s after %dm%02ds wall on %s (%s cores)\n' \
     "$([ "$status" = 0 ] && echo passed || echo "FAILED (exit $status)")" \
     $((elapsed / 60)) $((elapsed % 60)) "$cpu_model" "$(nproc)"
@@ -34,6 +36,20 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 step "release build (the model-based integration tests train with it, see shell/tests/model_based.rs)"
 cargo build --release --locked -p dembpo
 export DEMBPO_BIN="$root/target/release/dembpo"
+
+# shell/tests/slurm.rs runs experiments on a real single-node Slurm (Debian's slurm-wlm and
+# munge, installed when missing); the suite brings it up here and takes it down on exit, and the
+# tests fail rather than skip when it cannot. Without root there is no Slurm, and they skip.
+if [ "$(id -u)" = 0 ]; then
+  step "Slurm: a single-node cluster for the experiment tests (scripts/slurm-dev.sh)"
+  if ! scripts/slurm-dev.sh status 2>/dev/null; then
+    scripts/slurm-dev.sh up
+    slurm_started=1
+  fi
+  export DEMBPO_REQUIRE_SLURM=1
+else
+  printf '\nWARNING: not root: no Slurm cluster, so the Slurm tests (shell/tests/slurm.rs) skip\n'
+fi
 
 step "cargo test (workspace)"
 cargo test --workspace --locked

@@ -120,7 +120,15 @@ fn cluster() -> Option<Cluster> {
             std::env::var_os("DEMBPO_REQUIRE_SLURM").is_none(),
             "DEMBPO_REQUIRE_SLURM is set but Slurm cannot run here: {why}"
         );
-        eprintln!("\n*** SKIPPED: the Slurm tests need a machine that can run Slurm: {why} ***\n");
+        // straight to the file descriptor: libtest's capture would hide an eprintln of a test
+        // that passes
+        let _ = std::io::Write::write_all(
+            &mut std::io::stderr(),
+            format!(
+                "\n*** SKIPPED: the Slurm tests need a machine that can run Slurm: {why} ***\n"
+            )
+            .as_bytes(),
+        );
         return None;
     }
     let mut c = CLUSTER.lock().unwrap_or_else(|e| e.into_inner());
@@ -241,7 +249,7 @@ fn experiment_on_slurm_runs_every_variant_and_collects() {
             "--backend",
             "slurm",
             "--time",
-            "10:00",
+            "20:00",
             "--mem",
             "1G",
             "--out",
@@ -266,8 +274,8 @@ fn experiment_on_slurm_runs_every_variant_and_collects() {
     let script = std::fs::read_to_string(&job_sh).unwrap();
     for line in [
         "#SBATCH --requeue",
-        "#SBATCH --signal=B:USR1@300",
-        "#SBATCH --time=10:00",
+        "#SBATCH --signal=B:USR1@600",
+        "#SBATCH --time=20:00",
     ] {
         assert!(script.contains(line), "{line} not in\n{script}");
     }

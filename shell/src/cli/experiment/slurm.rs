@@ -43,7 +43,7 @@ pub struct BackendArgs {
     #[arg(long, help_heading = "Slurm backend")]
     pub mem: Option<String>,
     /// Seconds before the time limit at which a task checkpoints and requeues itself (SIGUSR1);
-    /// must exceed the longest step of a run, a model round (default 300).
+    /// must exceed the longest step of a run, a model round (default 600).
     #[arg(long, help_heading = "Slurm backend")]
     pub signal_lead: Option<u32>,
     /// One more sbatch option for every task, e.g. --sbatch-arg=--account=NAME (repeatable).
@@ -56,7 +56,7 @@ pub struct BackendArgs {
     pub sbatch_args: Vec<String>,
 }
 
-const DEFAULT_SIGNAL_LEAD: u32 = 300;
+const DEFAULT_SIGNAL_LEAD: u32 = 600;
 
 impl BackendArgs {
     /// The checked sbatch settings with `--backend slurm`, `None` with the local backend (which
@@ -140,7 +140,17 @@ pub fn refuse_if_queued(out: &Path) -> anyhow::Result<()> {
         return Ok(());
     }
     let jobs: Vec<u64> = subs.iter().map(|s| s.job).collect();
-    let queued = queue::queued(&jobs)?;
+    let queued = match queue::queued(&jobs) {
+        // a folder brought from the cluster to a machine without Slurm
+        Err(e @ slurm::SlurmError::Spawn { .. }) => {
+            eprintln!(
+                "warning: {} was submitted to Slurm, whose queue cannot be read here ({e}); running it here",
+                out.display()
+            );
+            Vec::new()
+        }
+        q => q?,
+    };
     if !queued.is_empty() {
         return Err(bad_input(format!(
             "{} run(s) of the experiment in {} are queued or running on Slurm (job {}); wait for them or scancel them before running it here",
