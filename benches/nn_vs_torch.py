@@ -1,7 +1,7 @@
 """Side-by-side: the NN engine's criterion benches (benches/nn_engine.rs) and the same workloads
 in PyTorch, in one invocation, with ratios (docs/design.md §3; issue 4).
 
-    .venv-torch/bin/python benches/nn_vs_torch.py [--skip-cargo] [--markdown]
+    bash benches/nn_vs_torch.sh [--skip-cargo] [--markdown]     (sets up its pinned venv, then runs this)
 
 Both sides use 2 threads, timed on the wall clock; then both again on 1 thread, timed in thread
 CPU time (rows `*_1t`), which other jobs on a shared machine do not distort. PyTorch figures are

@@ -4,8 +4,9 @@
 # machine has 2 cores), then one PNG and a Markdown table of the returns at 25k/50k/75k/100k.
 #
 # usage: bash benches/sac_hopper_curves.sh [STEPS] [SEED]     (defaults: 100000 0)
-# needs: a release build (cargo build --release -p dembpo) and .venv-sb3 with
-#        stable-baselines3==2.9.*, gymnasium==1.4.0, mujoco==3.17.0, torch, imageio, matplotlib.
+# needs: a release build (cargo build --release -p dembpo); creates (once) the hash-pinned
+#        .venv-bench from benches/requirements-bench.txt (stable-baselines3 2.9.2, torch 2.15.0,
+#        gymnasium 1.4.0, mujoco 3.17.0, matplotlib 3.11.2) with scripts/venv.sh.
 # writes: /tmp/dembpo-hopper-s$SEED, /tmp/sb3-hopper-s$SEED (run folders and logs beside them),
 #         docs/sac-hopper.png
 set -euo pipefail
@@ -13,7 +14,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 steps=${1:-100000}
 seed=${2:-0}
 bin=${CARGO_TARGET_DIR:-target}/release/dembpo
-py=.venv-sb3/bin/python
+py="$(bash scripts/venv.sh bench benches/requirements-bench.txt)"
 echo "load average at start: $(cut -d' ' -f1-3 /proc/loadavg)"
 "$bin" train --algo sac --env Hopper-v5 --steps "$steps" --seed "$seed" --quiet \
   --out "/tmp/dembpo-hopper-s$seed" | tee "/tmp/dembpo-hopper-s$seed.log"

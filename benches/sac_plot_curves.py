@@ -1,7 +1,7 @@
 """Plots dembpo's and stable-baselines3's SAC evaluation curves (eval.csv of each run) into one
 PNG and prints the returns at chosen steps as a Markdown table (docs/sac.md).
 
-    .venv-sb3/bin/python benches/sac_plot_curves.py --dembpo RUN/eval.csv --sb3 RUN/eval.csv \
+    "$(bash scripts/venv.sh bench benches/requirements-bench.txt)" benches/sac_plot_curves.py --dembpo RUN/eval.csv --sb3 RUN/eval.csv \
         --title "Hopper-v5, seed 0" --out docs/sac-hopper.png [--at 25000 50000 75000 100000]
 """
 

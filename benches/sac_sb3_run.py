@@ -1,7 +1,7 @@
 """A stable-baselines3 SAC learning run with the same settings and the same eval.csv format as
 `dembpo train --algo sac`, for the learning-curve comparison in docs/sac.md.
 
-Usage: .venv-sb3/bin/python benches/sac_sb3_run.py --env Hopper-v5 --steps 100000 --seed 0 \
+Usage: "$(bash scripts/venv.sh bench benches/requirements-bench.txt)" benches/sac_sb3_run.py --env Hopper-v5 --steps 100000 --seed 0 \
            --out /tmp/sb3-hopper-s0 [--init-steps 5000] [--eval-interval 5000] [--eval-episodes 10]
 
 Settings are dembpo's SAC defaults (which are the SAC paper's and SB3's, except
@@ -9,7 +9,7 @@ Settings are dembpo's SAC defaults (which are the SAC paper's and SB3's, except
 tau 5e-3, gamma 0.99, one gradient step per env step, automatic entropy with target -dim(A),
 replay 1e6. Evaluation: deterministic policy on a separate environment, episode i of every
 evaluation reset with seed `seed + 1_000_000 + i`, as dembpo does.
-Requires stable-baselines3 2.9, gymnasium 1.4.0, mujoco 3.17.0, torch (CPU).
+Requires stable-baselines3 2.9, gymnasium 1.4.0, mujoco 3.17.0, torch (CPU): benches/requirements-bench.txt.
 """
 
 import argparse

@@ -2,7 +2,7 @@
 bench (benches/sac_update.rs) and stable-baselines3's `SAC.train(gradient_steps=1)` — in one
 invocation, with the ratio (docs/design.md §3: bar >= 3x; SB3 measured 8.7 ms/update here).
 
-    .venv-sb3/bin/python benches/sac_vs_sb3.py [--skip-cargo] [--markdown]
+    bash benches/sac_vs_sb3.sh [--skip-cargo] [--markdown]     (sets up its pinned venv, then runs this)
 
 Both sides use 2 threads. SB3: SAC("MlpPolicy") on Hopper-v5 with its defaults (256x256 ReLU,
 batch 256, automatic entropy), the replay buffer filled by 2 000 random steps through `learn`
