@@ -6,8 +6,7 @@
 #
 # Idempotent: a stamp holding REQ's sha256 makes a second run do nothing (no network); a changed
 # REQ rebuilds the environment from scratch. Wheels only (--only-binary=:all:), every one checked
-# against its hash (--require-hashes), no resolver (--no-deps: REQ lists every package). pip's
-# own cache keeps the downloads, so a rebuild downloads nothing it has had before.
+# against its hash (--require-hashes), no resolver (--no-deps: REQ lists every package).
 # PYTHON=/path/to/python3.11 picks the interpreter (the pins are CPython 3.11 wheels).
 set -euo pipefail
 
