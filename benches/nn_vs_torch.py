@@ -148,8 +148,8 @@ def ours(skip_cargo):
             cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
         )
     out = {}
-    names = ["sgemm_256", "sgemm_256_matrixmultiply", "critic_step", "ensemble_step", "ensemble_forward"]
-    for name in names + [n + "_1t" for n in names if n != "sgemm_256_matrixmultiply"]:
+    names = ["sgemm_256", "sgemm_256_portable", "critic_step", "ensemble_step", "ensemble_forward"]
+    for name in names + [n + "_1t" for n in names if n != "sgemm_256_portable"]:
         est = json.loads((target / "criterion" / "nn" / name / "new" / "estimates.json").read_text())
         out[name] = est["median"]["point_estimate"] * 1e-9
     return out
@@ -174,7 +174,7 @@ def main():
     sgemm = torch_sgemm()
     peer = {
         "sgemm_256": sgemm,
-        "sgemm_256_matrixmultiply": sgemm,
+        "sgemm_256_portable": sgemm,
         "critic_step": torch_critic_step(),
         "ensemble_step": torch_ensemble_step(),
         "ensemble_forward": torch_ensemble_forward(),
