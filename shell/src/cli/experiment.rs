@@ -214,6 +214,9 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
                 continue;
             }
             if dir.exists() {
+                // never clear a run another process is training (it holds the folder's lock)
+                dembpo::rl::run_lock::RunLock::check_free(&dir)
+                    .map_err(|e| bad_input(e.to_string()))?;
                 std::fs::remove_dir_all(&dir)
                     .with_context(|| format!("cannot clear interrupted run {}", dir.display()))?;
                 eprintln!("restarting interrupted run {}", dir.display());

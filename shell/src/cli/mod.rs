@@ -5,6 +5,7 @@ mod eval;
 mod experiment;
 mod export;
 mod plot;
+mod progress_line;
 mod train;
 
 use clap::{Parser, Subcommand};

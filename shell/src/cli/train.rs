@@ -12,19 +12,29 @@
 //! byte for byte as if it had never stopped. A finished run writes `.complete` last.
 //! `--continue` (with `--out`) is for schedulers that start the same task again: it starts the
 //! run, continues it, or does nothing if it has finished (see `continue_run`).
+//!
+//! Before anything is allocated the run's memory is estimated and a run that would not fit is
+//! refused (no folder is left behind); while it trains the run folder is locked (one writer per
+//! folder), its logs also go to TensorBoard event files in `tb/`, and when stderr is not a
+//! terminal a plain progress line replaces the bar.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize};
 
 use anyhow::Context;
 use clap::Args;
 use dembpo::rl::config::{self, ConfigError};
+use dembpo::rl::memory;
 use dembpo::rl::run_dir::{RunDir, RunDirError};
+use dembpo::rl::run_lock::{RunLock, RunLockError};
+use dembpo::rl::tensorboard::TensorBoard;
 use dembpo::rl::train;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::bad_input;
+use super::progress_line::{self, LastEval, ProgressLine};
 
 mod continue_run;
 
@@ -63,6 +73,10 @@ pub struct TrainArgs {
     /// No progress bar and no start line (for logs and tests).
     #[arg(long)]
     pub quiet: bool,
+    /// When stderr is not a terminal: print a plain progress line every SECS seconds (default
+    /// 30, or DEMBPO_PROGRESS_EVERY; 0: never). Given explicitly, it prints with --quiet too.
+    #[arg(long, value_name = "SECS", value_parser = progress_line::parse_secs)]
+    pub progress_every: Option<f64>,
     /// Continue the run in DIR from its newest checkpoint. Its configuration comes from the
     /// checkpoint, so no other setting may be given.
     #[arg(long, value_name = "DIR", conflicts_with_all = [
@@ -94,6 +108,35 @@ fn at_least_one(s: &str) -> Result<u64, String> {
 
 fn config_error(e: ConfigError) -> anyhow::Error {
     bad_input(e.to_string())
+}
+
+/// A folder held by another process is the user's mistake (exit 2); anything else is not.
+fn lock_error(e: RunLockError) -> anyhow::Error {
+    match e {
+        RunLockError::Held { .. } => bad_input(e.to_string()),
+        e => anyhow::Error::new(e),
+    }
+}
+
+/// Estimates the run's memory and refuses it when it exceeds what the machine has available;
+/// returns the line the run prints at its start.
+fn check_memory(
+    config: &config::TrainConfig,
+    spec: &dembpo::env::EnvSpec,
+    resuming: bool,
+) -> anyhow::Result<String> {
+    let estimate = memory::estimate(config, spec, resuming);
+    let available = dembpo::host::available_memory();
+    memory::check(&estimate, available.as_ref()).map_err(|e| bad_input(e.to_string()))?;
+    Ok(match available {
+        Some(a) => format!(
+            "memory: estimated {} of {} available ({})",
+            estimate.describe(),
+            memory::bytes(a.bytes),
+            a.source
+        ),
+        None => format!("memory: estimated {}", estimate.describe()),
+    })
 }
 
 /// The configuration `args` resolve to: defaults, the model-based preset of the environment,
@@ -210,6 +253,8 @@ fn start(
             .check_pool_fits(&spec)
             .map_err(config_error)?;
     }
+    let memory_line = check_memory(&config, &spec, false)?;
+    let progress_every = progress_line::interval(args.progress_every, args.quiet)?;
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(format!(
             "{}-{}-s{}",
@@ -218,24 +263,37 @@ fn start(
             config.seed
         ))
     });
-    let run = RunDir::create(&out).map_err(|e| match e {
+    let not_empty = |e| match e {
         RunDirError::NotEmpty(_) => bad_input(format!(
             "{e}; to continue the run in it: dembpo train --resume {}",
             out.display()
         )),
         e => anyhow::Error::new(e),
-    })?;
+    };
+    // A folder another run holds is refused with its holder's name; otherwise the folder must be
+    // empty, then locked, then checked again (a run that started in between holds it or filled it).
+    RunLock::check_free(&out).map_err(lock_error)?;
+    RunDir::create(&out).map_err(not_empty)?;
+    let _lock = RunLock::acquire(&out).map_err(lock_error)?;
+    let mut run = RunDir::create(&out).map_err(not_empty)?;
     run.write_config(&config)?;
     let control = train::RunControl {
         stop: Some(install_signal_handlers()?),
         resume: None,
         fault,
     };
-    run_training(&config, &run, env.as_mut(), args.quiet, &control)
+    let start = Start {
+        quiet: args.quiet,
+        memory_line,
+        progress_every,
+    };
+    run_training(&config, &mut run, env.as_mut(), &start, &control)
 }
 
 /// `--resume DIR [--checkpoint FILE]`.
 fn resume(args: &TrainArgs, dir: &Path, fault: Option<train::Fault>) -> anyhow::Result<()> {
+    // another process training in DIR is said first (its checkpoints are moving under us)
+    RunLock::check_free(dir).map_err(lock_error)?;
     let ckpt_dir = dir.join(dembpo::checkpoint::DIR);
     let path = match &args.checkpoint {
         Some(p) => p.clone(),
@@ -260,16 +318,17 @@ fn resume(args: &TrainArgs, dir: &Path, fault: Option<train::Fault>) -> anyhow::
             point.meta.step
         )));
     }
-    resume_from(point, dir, args.quiet, fault)
+    resume_from(point, dir, args, fault)
 }
 
 /// Continues the run in `dir` from `point` (a checkpoint of it that is not its final one).
 fn resume_from(
     point: train::ResumePoint,
     dir: &Path,
-    quiet: bool,
+    args: &TrainArgs,
     fault: Option<train::Fault>,
 ) -> anyhow::Result<()> {
+    let quiet = args.quiet;
     let path = point.path.clone();
     let config_path = dir.join("config.toml");
     let on_disk = std::fs::read_to_string(&config_path)
@@ -285,7 +344,10 @@ fn resume_from(
         .map_err(|e| bad_input(format!("checkpoint {}: {e}", path.display())))?;
     config.validate().map_err(config_error)?;
     let mut env = dembpo::rl::train::make_config_env(&config)?;
-    let run = RunDir::reopen(dir, point.meta.csv.clone())?;
+    let memory_line = check_memory(&config, env.spec(), true)?;
+    let progress_every = progress_line::interval(args.progress_every, quiet)?;
+    let _lock = RunLock::acquire(dir).map_err(lock_error)?;
+    let mut run = RunDir::reopen(dir, point.meta.csv.clone())?;
     if !quiet {
         println!(
             "resuming {} from {} (step {} of {})",
@@ -300,19 +362,40 @@ fn resume_from(
         resume: Some(point),
         fault,
     };
-    run_training(&config, &run, env.as_mut(), quiet, &control)
+    let start = Start {
+        quiet,
+        memory_line,
+        progress_every,
+    };
+    run_training(&config, &mut run, env.as_mut(), &start, &control)
 }
 
-/// The progress bar, the loop, and the closing line.
+/// What the start of a run prints and how it reports progress.
+struct Start {
+    quiet: bool,
+    memory_line: String,
+    progress_every: Option<std::time::Duration>,
+}
+
+/// The TensorBoard writer, the progress bar or line, the loop, and the closing line.
 fn run_training(
     config: &config::TrainConfig,
-    run: &RunDir,
+    run: &mut RunDir,
     env: &mut dyn dembpo::env::Env,
-    quiet: bool,
+    start: &Start,
     control: &train::RunControl,
 ) -> anyhow::Result<()> {
     let spec = env.spec().clone();
     let out = run.path().to_path_buf();
+    run.add_sink(Arc::new(Mutex::new(TensorBoard::open(run)?)));
+    let first = control.resume.as_ref().map_or(0, |r| r.meta.step);
+    let last_eval = Arc::new(Mutex::new(if control.resume.is_some() {
+        LastEval::from_file(&out.join("eval.csv"), run.resumed_length("eval.csv"))
+    } else {
+        LastEval::default()
+    }));
+    run.add_sink(last_eval.clone());
+    let quiet = start.quiet;
     let bar = if quiet {
         ProgressBar::hidden()
     } else {
@@ -325,6 +408,7 @@ fn run_training(
             config.threads,
             out.display()
         );
+        println!("{}", start.memory_line);
         ProgressBar::new(config.steps)
     };
     bar.set_style(
@@ -337,8 +421,17 @@ fn run_training(
                 },
             ),
     );
-    let summary = train::train(config, run, &bar, env, control)
-        .with_context(|| format!("training {} on {}", config.algo.name(), spec.id))?;
+    let line = match start.progress_every {
+        Some(every) => Some(
+            ProgressLine::start(bar.clone(), every, config.steps, first, last_eval)
+                .context("cannot start the progress-line thread")?,
+        ),
+        None => None,
+    };
+    let summary = train::train(config, run, &bar, env, control);
+    drop(line);
+    let summary =
+        summary.with_context(|| format!("training {} on {}", config.algo.name(), spec.id))?;
     let eval = |e: Option<(u64, f64)>| {
         e.map_or("none".to_string(), |(s, r)| format!("{r:.1} at step {s}"))
     };

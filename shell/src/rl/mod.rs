@@ -5,6 +5,9 @@
 //! - [`sac`]: the SAC agent — networks, optimisers, temperature, one update on a given batch.
 //! - [`config`]: the run configuration (defaults ← TOML file ← `key=value` overrides).
 //! - [`run_dir`]: the run folder (`config.toml`, CSV logs).
+//! - [`run_lock`]: one writer per run folder (an exclusive lock while a run trains).
+//! - [`tensorboard`]: the CSV logs' rows as TensorBoard event files.
+//! - [`memory`]: what a configuration will allocate, checked before it does.
 //! - [`checkpoint_export`]: a checkpoint's networks, exported as a finished run exports them.
 //! - [`run_weights`]: `weights/latest/` with each checkpoint, `weights/best/` at each new best
 //!   evaluation, and which of a run's weight folders a command reads.
@@ -13,11 +16,14 @@
 
 pub mod checkpoint_export;
 pub mod config;
+pub mod memory;
 pub mod model_based;
 pub mod replay;
 pub mod run_dir;
+pub mod run_lock;
 pub mod run_weights;
 pub mod sac;
+pub mod tensorboard;
 pub mod train;
 
 pub use config::{Algo, LoopConfig, TrainConfig};

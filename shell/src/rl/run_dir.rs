@@ -57,6 +57,42 @@ pub fn is_complete(dir: &Path) -> bool {
 /// Byte lengths of the CSV logs of a run folder, by file name.
 pub type CsvLengths = BTreeMap<String, u64>;
 
+/// Something that sees every row the run folder's CSV logs write (the TensorBoard writer, the
+/// plain progress line): told when a log opens, then given each row once it is on disk.
+pub trait RowSink: Send + std::fmt::Debug {
+    /// `file` (e.g. `eval.csv`) opened with these columns.
+    fn open(&mut self, file: &str, columns: &[String]) -> Result<(), RunDirError> {
+        let _ = (file, columns);
+        Ok(())
+    }
+    /// One row of `file`, one cell per column.
+    fn row(&mut self, file: &str, columns: &[String], cells: &[Cell]) -> Result<(), RunDirError>;
+}
+
+/// A [`RowSink`] shared by every log of a run folder.
+pub type SharedSink = Arc<Mutex<dyn RowSink>>;
+
+fn lock_sink(sink: &SharedSink) -> std::sync::MutexGuard<'_, dyn RowSink + 'static> {
+    sink.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Where a log that is not a CSV (the TensorBoard event file) records its byte length, so that
+/// checkpoints hold it beside the CSVs' and a resume can cut the file back to it.
+#[derive(Debug, Clone)]
+pub struct LengthSlot {
+    name: String,
+    lengths: Arc<Mutex<CsvLengths>>,
+}
+
+impl LengthSlot {
+    pub fn set(&self, len: u64) {
+        if let Ok(mut l) = self.lengths.lock() {
+            l.insert(self.name.clone(), len);
+        }
+    }
+}
+
 /// A run folder: created empty for a new run, or reopened to resume one.
 #[derive(Debug, Clone)]
 pub struct RunDir {
@@ -65,6 +101,8 @@ pub struct RunDir {
     lengths: Arc<Mutex<CsvLengths>>,
     /// When resuming: the lengths the checkpoint recorded; logs are cut back to them.
     resume: Option<CsvLengths>,
+    /// Told about every log opened after they were added, and each of its rows.
+    sinks: Vec<SharedSink>,
 }
 
 impl RunDir {
@@ -72,7 +110,8 @@ impl RunDir {
     pub fn create(path: &Path) -> Result<Self, RunDirError> {
         if path.exists() {
             let mut entries = fs::read_dir(path).map_err(io("cannot read", path))?;
-            if entries.next().is_some() {
+            // the run lock (taken before the folder is checked) is not a run's content
+            if entries.any(|e| e.is_ok_and(|e| e.file_name() != super::run_lock::LOCK_FILE)) {
                 return Err(RunDirError::NotEmpty(path.to_path_buf()));
             }
         }
@@ -81,6 +120,7 @@ impl RunDir {
             path: path.to_path_buf(),
             lengths: Arc::default(),
             resume: None,
+            sinks: Vec::new(),
         })
     }
 
@@ -99,6 +139,7 @@ impl RunDir {
             path: path.to_path_buf(),
             lengths: Arc::default(),
             resume: Some(lengths),
+            sinks: Vec::new(),
         })
     }
 
@@ -109,6 +150,29 @@ impl RunDir {
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Adds a sink that sees every log opened from now on.
+    pub fn add_sink(&mut self, sink: SharedSink) {
+        self.sinks.push(sink);
+    }
+
+    /// When resuming: the byte length the checkpoint recorded for the log `name`.
+    pub fn resumed_length(&self, name: &str) -> Option<u64> {
+        self.resume.as_ref().and_then(|r| r.get(name)).copied()
+    }
+
+    /// Whether this folder was reopened to resume a run.
+    pub fn is_resumed(&self) -> bool {
+        self.resume.is_some()
+    }
+
+    /// The slot where the log `name` (not a CSV) records its length for checkpoints.
+    pub fn length_slot(&self, name: &str) -> LengthSlot {
+        LengthSlot {
+            name: name.to_string(),
+            lengths: self.lengths.clone(),
+        }
     }
 
     /// Writes `config` as TOML into `config.toml`.
@@ -135,6 +199,10 @@ impl RunDir {
         };
         log.track = Some((name.to_string(), self.lengths.clone()));
         log.publish();
+        for sink in &self.sinks {
+            lock_sink(sink).open(name, &log.columns)?;
+        }
+        log.sinks = self.sinks.clone();
         Ok(log)
     }
 }
@@ -214,6 +282,8 @@ pub struct CsvLog {
     written: u64,
     /// Where the run folder keeps this log's length.
     track: Option<(String, Arc<Mutex<CsvLengths>>)>,
+    /// Told about each row once it is written.
+    sinks: Vec<SharedSink>,
 }
 
 impl CsvLog {
@@ -226,6 +296,7 @@ impl CsvLog {
             line: String::new(),
             written: 0,
             track: None,
+            sinks: Vec::new(),
         };
         let header = columns.join(",");
         writeln!(log.out, "{header}")
@@ -271,6 +342,7 @@ impl CsvLog {
             line: String::new(),
             written: len,
             track: None,
+            sinks: Vec::new(),
         })
     }
 
@@ -315,6 +387,11 @@ impl CsvLog {
             .map_err(io("cannot write", &self.path))?;
         self.written += self.line.len() as u64;
         self.publish();
+        if let Some((name, _)) = &self.track {
+            for sink in &self.sinks {
+                lock_sink(sink).row(name, &self.columns, cells)?;
+            }
+        }
         Ok(())
     }
 }

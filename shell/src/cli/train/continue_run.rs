@@ -16,9 +16,10 @@ use std::path::Path;
 use anyhow::Context;
 use dembpo::rl::config::TrainConfig;
 use dembpo::rl::run_dir::{self, COMPLETE};
+use dembpo::rl::run_lock::RunLock;
 use dembpo::rl::train;
 
-use super::{TrainArgs, bad_input, new_run_config, resume_from, start};
+use super::{TrainArgs, bad_input, lock_error, new_run_config, resume_from, start};
 
 pub(super) fn run(args: &TrainArgs, fault: Option<train::Fault>) -> anyhow::Result<()> {
     let dir = args
@@ -34,6 +35,9 @@ pub(super) fn run(args: &TrainArgs, fault: Option<train::Fault>) -> anyhow::Resu
         );
         return Ok(());
     }
+    // a task still training in the folder (a requeue racing its predecessor) is refused before
+    // anything is read or cleared
+    RunLock::check_free(dir).map_err(lock_error)?;
     let (config, env) = new_run_config(args)?;
     let config_path = dir.join("config.toml");
     if config_path.is_file() {
@@ -45,7 +49,7 @@ pub(super) fn run(args: &TrainArgs, fault: Option<train::Fault>) -> anyhow::Resu
                 dir.display(),
                 point.meta.step
             );
-            return resume_from(point, dir, args.quiet, fault);
+            return resume_from(point, dir, args, fault);
         }
         // Started, but stopped before its first checkpoint: what it wrote is written again.
         eprintln!(
