@@ -57,7 +57,7 @@ pub fn crc32c(data: &[u8]) -> u32 {
 /// The masked CRC-32C TFRecord stores (masking keeps a CRC of data that holds CRCs robust).
 pub fn masked_crc32c(data: &[u8]) -> u32 {
     let crc = crc32c(data);
-    ((crc >> 15) | (crc << 17)).wrapping_add(0xa282_ead8)
+    crc.rotate_right(15).wrapping_add(0xa282_ead8)
 }
 
 /// Appends one TFRecord holding `data` to `out`.

@@ -5,13 +5,16 @@
 //! The estimate follows the structures the run builds (all `f32`):
 //! - networks: every network's values and gradients — SAC's actor, twin critics and their
 //!   targets; for model-based runs each dynamics ensemble with the best-epoch snapshot of its
-//!   training and of stage 2, and the reverse policy;
-//! - optimiser state: Adam's two moments per trained parameter (stage 2 has its own);
+//!   training, and with stage 2 the copy of the model before it and stage 2's best parameters;
+//!   the reverse policy;
+//! - optimiser state: Adam's two moments per trained parameter (stage 2 and the copy have their
+//!   own);
 //! - replay: `D_env` at `min(train.buffer_size, steps)` transitions; model pool: `D_model` at the
 //!   longest horizon (allocated once, [`ModelBasedConfig::pool_capacity`]);
 //! - work buffers: the activations of a SAC update, of model training and of stage 2 (sized for
-//!   the holdout set), the copies of the real data that model training makes (one per ensemble
-//!   member), and the rollout buffers (`rollout_batch` rows, every member predicting);
+//!   its holdout set), the copies of the real data that model training makes (the rows, their
+//!   standardised splits, one bootstrap order per member), and the rollout buffers
+//!   (`rollout_batch` rows, every member predicting);
 //! - checkpoints: writing one holds the serialised state and its encoded file at once (twice the
 //!   state); a resumed run also keeps the checkpoint it started from.
 //!
@@ -246,34 +249,46 @@ fn model_based(
     c: &mut Counts,
 ) {
     let directions: u128 = if mb.rollout.uses_backward() { 2 } else { 1 };
+    let stage2 = mb.lambda.0.runs_stage2(1);
     let m = mb.members as u128;
     let (d_in, d_out) = ((s + a) as u128, (s + 1) as u128);
     let ens = Net::new(mb.members, s + a, &mb.model_hidden, 2 * (s + 1));
     let p = ens.params();
-    // values + gradients, the best-epoch snapshot of training and of stage 2
-    c.networks += directions * 4 * p;
-    // Adam of training and of stage 2
-    c.optimiser += directions * 4 * p;
     let n_real = real as u128;
-    let holdout = (n_real / 5).min(5000);
-    let stage2_rows = (mb.stage2_batch as u128).max(holdout);
     let batch = 256u128;
-    let per_direction =
+    let holdout = (n_real / 5).min(5000);
+    let rows = d_in + d_out;
+    // values + gradients, and the best-epoch snapshot of training; Adam
+    let (mut nets, mut opt) = (4 * p, 2 * p);
+    let mut work =
         // training: workspace, its Gaussian-head buffers, the holdout predictions
         ens.train_ws(batch) + m * batch * d_out * 6 + ens.predict_ws(holdout, threads)
-        + 2 * m * holdout * d_out
-        // the real data, standardised, and one bootstrap copy per member
-        + n_real * (d_in + d_out) * (2 + m)
-        // stage 2, sized for the holdout set
-        + ens.train_ws(stage2_rows) + m * stage2_rows * d_out * 6;
+        + 2 * m * holdout * d_out + m * holdout * d_in
+        // the real rows, their training and holdout splits standardised, the bootstrap orders
+        + 3 * n_real * rows + 2 * m * n_real;
+    if stage2 {
+        // the model before stage 2 (a whole copy with its Adam and workspace), stage 2's own
+        // Adam and best parameters, its workspace for the 2048-row holdout, and its rows
+        nets += 4 * p;
+        opt += 4 * p;
+        let hold = 2048u128.max(mb.stage2_batch as u128);
+        work += ens.train_ws(batch) + ens.train_ws(hold) + m * hold * d_out * 6;
+        work += (n_real.min(50_000) + 4 * 2048 + 10 * mb.stage2_batch as u128) * rows;
+    }
     let n = mb.rollout_batch as u128;
-    let rollout =
-        // standardised inputs, every member's copy, every member's mean and log-variance, noise
-        n * d_in + m * n * d_in + 2 * m * n * d_out + n * d_out
-        // start states, actions, the paths' state
-        + 2 * n * s as u128 + n * a as u128 + 8 * n
+    // rollouts: standardised inputs, every member's copy, every member's mean and
+    // log-variance, noise, start states, actions, the paths' state
+    work += n * d_in
+        + m * n * d_in
+        + 2 * m * n * d_out
+        + n * d_out
+        + 2 * n * s as u128
+        + n * a as u128
+        + 8 * n
         + ens.predict_ws(n, threads);
-    c.buffers += directions * (per_direction + rollout);
+    c.networks += directions * nets;
+    c.optimiser += directions * opt;
+    c.buffers += directions * work;
     if mb.rollout.uses_backward() {
         let reverse = Net::new(1, s, &mb.reverse_hidden, 2 * a);
         let pr = reverse.params();

@@ -146,14 +146,13 @@ impl RunLock {
         Ok(Self { _file: file, path })
     }
 
-    /// Refuses when another process holds `dir`, without creating or changing anything (a
-    /// folder without a lock file is free).
+    /// Refuses when another process holds `dir`, without creating or changing anything. A
+    /// folder without a lock file is free, and so is one whose lock file cannot be opened (no
+    /// one can hold it through this path; [`RunLock::acquire`] says what is wrong).
     pub fn check_free(dir: &Path) -> Result<(), RunLockError> {
         let path = dir.join(LOCK_FILE);
-        let mut file = match File::open(&path) {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-            Err(e) => return Err(io("cannot open", &path)(e)),
+        let Ok(mut file) = File::open(&path) else {
+            return Ok(());
         };
         try_lock(&mut file, dir, &path)?;
         // released when `file` closes
