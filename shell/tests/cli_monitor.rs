@@ -112,12 +112,20 @@ fn outputs(dir: &Path) -> BTreeMap<String, Vec<u8>> {
             files.insert(name.to_string(), b);
         }
     }
-    for entry in std::fs::read_dir(dir.join("weights")).expect("weights/ exists") {
-        let entry = entry.unwrap();
-        files.insert(
-            format!("weights/{}", entry.file_name().to_string_lossy()),
-            std::fs::read(entry.path()).unwrap(),
-        );
+    // the final weights and those of the newest checkpoint and of the best evaluation (not the
+    // hidden folders behind the two links)
+    for sub in ["", "latest", "best"] {
+        let folder = dir.join("weights").join(sub);
+        for entry in std::fs::read_dir(&folder).expect("weights/, latest/ and best/ exist") {
+            let entry = entry.unwrap();
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if entry.path().is_file() && !name.starts_with('.') {
+                files.insert(
+                    format!("weights/{sub}/{name}"),
+                    std::fs::read(entry.path()).unwrap(),
+                );
+            }
+        }
     }
     files
 }
