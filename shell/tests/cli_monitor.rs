@@ -3,8 +3,8 @@
 //! the plain progress line of a batch log, one writer per run folder, and the memory estimate
 //! that refuses a run too large for the machine.
 //!
-//! The TensorBoard test sets up its own pinned virtual environment
-//! (`scripts/tensorboard-venv.sh`, cached in `.deps/tensorboard-venv`: a second run needs no
+//! The TensorBoard test sets up its own pinned virtual environment (`scripts/venv.sh tensorboard
+//! fixtures/requirements-tensorboard.txt`, cached in `.venv-tensorboard`: a second run needs no
 //! network). Runs are small (InvertedPendulum-v5, 32–64-wide networks), seconds each on the
 //! release binary (`$DEMBPO_BIN`).
 
@@ -182,8 +182,14 @@ fn last_progress_step(dir: &Path) -> u64 {
 
 /// The venv's python (set up on first use).
 fn tensorboard_python() -> PathBuf {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/tensorboard-venv.sh");
-    let o = Command::new("bash").arg(&script).output().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let script = root.join("scripts/venv.sh");
+    let o = Command::new("bash")
+        .arg(&script)
+        .arg("tensorboard")
+        .arg(root.join("fixtures/requirements-tensorboard.txt"))
+        .output()
+        .unwrap();
     assert!(
         o.status.success(),
         "{} failed: {}",

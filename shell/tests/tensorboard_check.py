@@ -1,6 +1,6 @@
 """Reads a run folder's TensorBoard event files with tensorboard's own readers and checks every
-scalar against the run's CSV logs (shell/tests/cli_monitor.rs runs it in the pinned venv of
-scripts/tensorboard-venv.sh).
+scalar against the run's CSV logs (shell/tests/cli_monitor.rs runs it in the pinned venv that
+`scripts/venv.sh tensorboard fixtures/requirements-tensorboard.txt` makes).
 
     python tensorboard_check.py RUN_DIR
 
