@@ -496,6 +496,10 @@ fn core_rollout_model_drives_all_modes() {
             backward: 2,
         },
         RolloutMode::AdaptiveLength { horizon: 5 },
+        RolloutMode::AdaptiveSplit {
+            horizon: 4,
+            growth: [1.3, 1.1],
+        },
         RolloutMode::AdaptiveError {
             horizon: 6,
             epsilon: 10.0,
@@ -531,9 +535,75 @@ fn core_rollout_model_drives_all_modes() {
             RolloutMode::Bidirectional { .. } => n32 * 4..=n32 * 4,
             // H = 5: min(k1, 5 − k1) ∈ {1, 2}.
             RolloutMode::AdaptiveLength { .. } => n32..=n32 * 2,
+            RolloutMode::AdaptiveSplit { .. } => n32 * 4..=n32 * 4,
             // ε = 10 is never reached by these small networks: the budget H = 6 stops each path.
             RolloutMode::AdaptiveError { .. } => n32 * 6..=n32 * 6,
         };
         assert!(want.contains(&(kept as u32)), "{mode:?}: {kept}");
     }
+}
+
+#[test]
+fn adaptive_split_keeps_h_per_start_with_a_split_that_follows_each_state_s_errors() {
+    // Forward disagreement 0.1 everywhere; backward rises from 0.02 to 0.18 over the start
+    // states (rows come in path order), so the split moves from backward to forward.
+    let n = 64;
+    let mut row = [0usize; 2];
+    let mut m = Line {
+        err: move |dir: Direction, _| {
+            let d = dir.index();
+            let i = row[d] % n;
+            row[d] += 1;
+            if dir == Direction::Forward {
+                0.1
+            } else {
+                0.02 + 0.16 * i as f32 / (n - 1) as f32
+            }
+        },
+        batches: vec![],
+    };
+    let h = 5;
+    let mode = RolloutMode::AdaptiveSplit {
+        horizon: h,
+        growth: [1.5, 1.5],
+    };
+    let (c, paths) = run_line(mode, n, &mut m, &mut AlwaysValid, 4);
+    assert_eq!(c.kept.len(), n * h as usize, "every start keeps H");
+    let k1: Vec<u32> = paths.iter().map(|p| p.split(Direction::Forward)).collect();
+    assert!(k1.windows(2).all(|w| w[0] <= w[1]), "{k1:?}");
+    // 0.02·1.5^3 = 0.0675 < 0.1 < 0.02·1.5^4: [1, 4] at the low end; at 0.18: [3, 2].
+    assert_eq!((k1[0], k1[n - 1]), (1, 3), "{k1:?}");
+    for (p, st) in paths.iter().enumerate() {
+        assert_eq!(st.kept(Direction::Forward), k1[p]);
+        assert_eq!(
+            st.kept(Direction::Forward) + st.kept(Direction::Backward),
+            h
+        );
+    }
+    // Errors are asked for on the first model step only: both directions predict every start
+    // then, and afterwards only the open branches.
+    assert_eq!(
+        m.batches[..2],
+        [(Direction::Forward, n), (Direction::Backward, n)]
+    );
+    // A growth below 1 is refused.
+    let mut paths = vec![PathState::new(mode, &mut Xoshiro256PlusPlus::seed_from_u64(0)); 1];
+    let mut floats = vec![0f32; RolloutBuffers::f32_len(1, 1, 1)];
+    let mut index = vec![0u32; RolloutBuffers::index_len(1)];
+    let mut buf = RolloutBuffers::new::<()>(1, 1, &mut paths, &mut floats, &mut index).unwrap();
+    let bad = RolloutMode::AdaptiveSplit {
+        horizon: 2,
+        growth: [0.5, 1.0],
+    };
+    let r = run(
+        bad,
+        &mut m,
+        &mut AlwaysValid,
+        &mut |_: &Transition<'_>| {},
+        &mut Xoshiro256PlusPlus::seed_from_u64(0),
+        &[0.0],
+        &[0.0],
+        &mut buf,
+    );
+    assert_eq!(r.unwrap_err(), RolloutError::InvalidGrowth);
 }

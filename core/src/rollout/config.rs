@@ -2,7 +2,7 @@
 
 use core::fmt;
 
-/// The four rollout modes of docs/design.md §1.5.
+/// The rollout modes of docs/design.md §1.5 and docs/rollout.md.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum RolloutMode {
     /// MBPO: one forward path of length `horizon`.
@@ -25,6 +25,20 @@ pub enum RolloutMode {
         /// H.
         horizon: u32,
     },
+    /// DEMBPO's budget split (docs/rollout.md): per start state one budget of `horizon` steps,
+    /// split into a forward branch of `k1` and a backward branch of `k2 = horizon − k1`, both
+    /// kept. The split is set after the first prediction in each direction, by
+    /// [`super::path::split_budget`]: each of the `horizon` steps goes, one at a time, to the
+    /// direction whose next step has the smaller expected error `e_d(s)·growth_d^j` (`e_d(s)` the
+    /// elites' disagreement on that first prediction, `j` the steps the direction already has).
+    /// A branch that ends early (terminal successor, invalid predecessor) hands its unused
+    /// steps to the other branch while that one is still open.
+    AdaptiveSplit {
+        /// H = k1 + k2.
+        horizon: u32,
+        /// Per-step growth of each model's open-loop error `[forward, backward]`, ≥ 1.
+        growth: [f32; 2],
+    },
     /// DEMBPO's direct estimate: grow both directions one step at a time up to `horizon` kept
     /// steps in total; each step the open direction whose accumulated error including that step
     /// is smaller keeps its step (a fair coin on ties), the other prediction is dropped; a
@@ -44,12 +58,23 @@ impl RolloutMode {
         matches!(self, Self::AdaptiveError { .. })
     }
 
+    /// Whether the mode needs the one-step error of the predictions of model step `round`
+    /// (0-based): every step for adaptive-error, the first for adaptive-split (its split).
+    pub fn needs_error_in_round(self, round: u32) -> bool {
+        match self {
+            Self::AdaptiveError { .. } => true,
+            Self::AdaptiveSplit { .. } => round == 0,
+            _ => false,
+        }
+    }
+
     /// Whether the mode can step in the forward direction.
     pub fn uses_forward(self) -> bool {
         match self {
             Self::Bidirectional { forward, .. } => forward > 0,
             Self::Forward { horizon }
             | Self::AdaptiveLength { horizon }
+            | Self::AdaptiveSplit { horizon, .. }
             | Self::AdaptiveError { horizon, .. } => horizon > 0,
         }
     }
@@ -59,7 +84,9 @@ impl RolloutMode {
         match self {
             Self::Forward { .. } => false,
             Self::Bidirectional { backward, .. } => backward > 0,
-            Self::AdaptiveLength { horizon } | Self::AdaptiveError { horizon, .. } => horizon > 0,
+            Self::AdaptiveLength { horizon }
+            | Self::AdaptiveSplit { horizon, .. }
+            | Self::AdaptiveError { horizon, .. } => horizon > 0,
         }
     }
 
@@ -68,6 +95,7 @@ impl RolloutMode {
         match self {
             Self::Forward { horizon }
             | Self::AdaptiveLength { horizon }
+            | Self::AdaptiveSplit { horizon, .. }
             | Self::AdaptiveError { horizon, .. } => horizon,
             Self::Bidirectional { forward, backward } => forward.saturating_add(backward),
         }
@@ -86,6 +114,8 @@ pub enum RolloutError<E> {
     ModelShape,
     /// ε is NaN or negative.
     InvalidEpsilon,
+    /// An adaptive-split growth rate is NaN, infinite or below 1.
+    InvalidGrowth,
 }
 
 impl<E: fmt::Display> fmt::Display for RolloutError<E> {
@@ -95,6 +125,7 @@ impl<E: fmt::Display> fmt::Display for RolloutError<E> {
             Self::BufferSize => f.write_str("rollout buffer or start states have the wrong length"),
             Self::ModelShape => f.write_str("model dimensions do not match the rollout buffers"),
             Self::InvalidEpsilon => f.write_str("epsilon must be a non-negative number"),
+            Self::InvalidGrowth => f.write_str("error growth rates must be finite and at least 1"),
         }
     }
 }

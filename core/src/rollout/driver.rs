@@ -234,6 +234,11 @@ pub fn run<M: BatchModel, V: Validity, K: TransitionSink>(
     {
         return Err(RolloutError::InvalidEpsilon);
     }
+    if let RolloutMode::AdaptiveSplit { growth, .. } = mode
+        && growth.iter().any(|g| !g.is_finite() || *g < 1.0)
+    {
+        return Err(RolloutError::InvalidGrowth);
+    }
     let uses = [mode.uses_forward(), mode.uses_backward()];
     for (d, start) in [start_forward, start_backward].into_iter().enumerate() {
         if start.len() == n * s {
@@ -245,7 +250,6 @@ pub fn run<M: BatchModel, V: Validity, K: TransitionSink>(
     for p in buffers.paths.iter_mut() {
         *p = PathState::new(mode, rng);
     }
-    let with_error = mode.needs_error();
     let mut stats = RolloutStats::default();
     loop {
         // Gather the open paths of each direction into contiguous blocks.
@@ -266,6 +270,7 @@ pub fn run<M: BatchModel, V: Validity, K: TransitionSink>(
         if count == [0, 0] {
             break;
         }
+        let with_error = mode.needs_error_in_round(stats.rounds);
         stats.rounds += 1;
         for d in Direction::BOTH {
             let (di, k) = (d.index(), count[d.index()]);

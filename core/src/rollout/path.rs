@@ -53,6 +53,13 @@ pub struct PathState {
     competitive: bool,
     epsilon: f32,
     kept: [u32; 2],
+    /// adaptive-split: the per-step error growth of each direction, `None` once the split is set
+    /// (or for the other modes).
+    pending_split: Option<[f32; 2]>,
+    /// adaptive-split: the steps given to each direction when the split was set.
+    split: [u32; 2],
+    /// adaptive-split: a branch that ends early hands its unused steps to the other.
+    pooled: bool,
 }
 
 impl PathState {
@@ -66,6 +73,9 @@ impl PathState {
             competitive: false,
             epsilon: f32::INFINITY,
             kept: [0; 2],
+            pending_split: None,
+            split: [0; 2],
+            pooled: false,
         };
         match mode {
             RolloutMode::Forward { horizon } => {
@@ -82,6 +92,14 @@ impl PathState {
                     p.remaining[dir.index()] = len;
                     p.budget = len;
                 }
+            }
+            RolloutMode::AdaptiveSplit { horizon, growth } => {
+                // Both directions predict their first step; the split is set from those
+                // predictions' disagreement in `resolve`.
+                p.remaining = [horizon, horizon];
+                p.budget = horizon;
+                p.pending_split = Some(growth);
+                p.pooled = true;
             }
             RolloutMode::AdaptiveError { horizon, epsilon } => {
                 p.remaining = [horizon, horizon];
@@ -116,8 +134,49 @@ impl PathState {
         self.acc[dir.index()]
     }
 
+    /// adaptive-split: the steps the split gave `dir` (0 before the split, and for other modes).
+    pub fn split(&self, dir: Direction) -> u32 {
+        self.split[dir.index()]
+    }
+
     fn close(&mut self, d: usize) {
         self.open[d] = false;
+        // NOTE: adaptive-split keeps its budget whole: the steps a branch can no longer take
+        // go to the other branch if it is still open.
+        if self.pooled && self.remaining[d] > 0 {
+            let o = 1 - d;
+            if self.open[o] {
+                self.remaining[o] += self.remaining[d];
+            }
+            self.remaining[d] = 0;
+        }
+    }
+
+    /// adaptive-split: sets the split from this step's predictions. A direction with no
+    /// prediction, an invalid one or a non-finite error counts as infinitely uncertain. A
+    /// direction given no steps drops its prediction.
+    fn set_split<R: RngCore + ?Sized>(
+        &mut self,
+        growth: [f32; 2],
+        outcomes: &[Option<StepOutcome>; 2],
+        fates: &mut [Fate; 2],
+        rng: &mut R,
+    ) {
+        let first = [0, 1].map(|d| match outcomes[d] {
+            Some(o) if o.verdict != Verdict::Invalid && o.error.is_finite() => o.error,
+            _ => f32::INFINITY,
+        });
+        let k = split_budget(self.budget, first, growth, rng);
+        self.split = k;
+        self.remaining = k;
+        for d in 0..2 {
+            if k[d] == 0 {
+                self.open[d] = false;
+                if outcomes[d].is_some() {
+                    fates[d] = Fate::Dropped;
+                }
+            }
+        }
     }
 
     fn keep(&mut self, d: usize, o: StepOutcome, error_counts: bool) -> Fate {
@@ -142,6 +201,9 @@ impl PathState {
         rng: &mut R,
     ) -> [Fate; 2] {
         let mut fates = [Fate::NotRequested; 2];
+        if let Some(growth) = self.pending_split.take() {
+            self.set_split(growth, &outcomes, &mut fates, rng);
+        }
         let mut cand = [None::<f32>; 2];
         for d in 0..2 {
             let Some(o) = outcomes[d] else { continue };
@@ -212,6 +274,33 @@ pub fn adaptive_length_draw<R: RngCore + ?Sized>(horizon: u32, rng: &mut R) -> (
     }
 }
 
+/// adaptive-split's rule: hands out `horizon` steps one at a time, each to the direction whose
+/// next step has the smaller expected error — `first_error[d]·growth[d]^j` for a direction that
+/// has `j` steps so far (ties by a fair coin). This minimises the summed expected error of the
+/// kept transitions under `k1 + k2 = horizon` when each direction's error grows geometrically.
+/// Returns `[k1, k2]`. At `horizon = 1` it picks the direction of lower first error.
+pub fn split_budget<R: RngCore + ?Sized>(
+    horizon: u32,
+    first_error: [f32; 2],
+    growth: [f32; 2],
+    rng: &mut R,
+) -> [u32; 2] {
+    let mut k = [0u32; 2];
+    let mut next = first_error.map(|e| if e.is_nan() { f32::INFINITY } else { e });
+    for _ in 0..horizon {
+        let d = if next[0] < next[1] {
+            0
+        } else if next[1] < next[0] {
+            1
+        } else {
+            usize::from(!coin(rng))
+        };
+        k[d] += 1;
+        next[d] *= growth[d];
+    }
+    k
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -273,5 +362,93 @@ mod tests {
         ] {
             assert!(PathState::new(mode, &mut rng).is_finished());
         }
+    }
+
+    #[test]
+    fn split_budget_hands_each_step_to_the_smaller_expected_error() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+        // Hand-computed: next errors f 0.1, b 0.13 with growth 1.5 each:
+        // f (0.1) → b (0.13) → f (0.15) → b (0.195) → f (0.225): k = [3, 2].
+        assert_eq!(split_budget(5, [0.1, 0.13], [1.5, 1.5], &mut rng), [3, 2]);
+        // No growth: the lower error takes the whole budget.
+        assert_eq!(split_budget(5, [0.1, 0.2], [1.0, 1.0], &mut rng), [5, 0]);
+        // A fast-growing forward error: one forward step, then backward
+        // (0.1001 · 1.2^3 = 0.173 < 0.3, 0.1001 · 1.2^4 = 0.208 < 0.3).
+        assert_eq!(split_budget(5, [0.1, 0.1001], [3.0, 1.2], &mut rng), [1, 4]);
+        // H = 1: the direction of lower disagreement.
+        assert_eq!(split_budget(1, [0.2, 0.1], [2.0, 2.0], &mut rng), [0, 1]);
+        assert_eq!(split_budget(1, [0.1, 0.2], [2.0, 2.0], &mut rng), [1, 0]);
+        // NaN or infinite: the other direction.
+        assert_eq!(
+            split_budget(4, [f32::NAN, 0.5], [2.0, 2.0], &mut rng),
+            [0, 4]
+        );
+        assert_eq!(
+            split_budget(3, [0.5, f32::INFINITY], [2.0, 2.0], &mut rng),
+            [3, 0]
+        );
+        assert_eq!(split_budget(0, [0.1, 0.1], [1.0, 1.0], &mut rng), [0, 0]);
+        // Equal errors and growth: the budget halves (the first step's tie by a coin).
+        for _ in 0..20 {
+            let k = split_budget(6, [0.1, 0.1], [2.0, 2.0], &mut rng);
+            assert_eq!(k, [3, 3]);
+        }
+    }
+
+    #[test]
+    fn adaptive_split_keeps_the_whole_budget_and_hands_over_unused_steps() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let mode = RolloutMode::AdaptiveSplit {
+            horizon: 5,
+            growth: [1.5, 1.5],
+        };
+        let ok = |e: f32| {
+            Some(StepOutcome {
+                error: e,
+                verdict: Verdict::Continue,
+            })
+        };
+        let mut p = PathState::new(mode, &mut rng);
+        assert!(p.wants(Direction::Forward) && p.wants(Direction::Backward));
+        // First step: split [3, 2], both predictions kept.
+        let f = p.resolve([ok(0.1), ok(0.13)], &mut rng);
+        assert_eq!(f, [Fate::Kept { done: false }; 2]);
+        assert_eq!(
+            (p.split(Direction::Forward), p.split(Direction::Backward)),
+            (3, 2)
+        );
+        // Second: the forward successor is terminal: its one unused step goes backward.
+        let term = Some(StepOutcome {
+            error: 0.0,
+            verdict: Verdict::Terminal,
+        });
+        assert_eq!(
+            p.resolve([term, OK], &mut rng),
+            [Fate::Kept { done: true }, Fate::Kept { done: false }]
+        );
+        assert!(!p.wants(Direction::Forward) && p.wants(Direction::Backward));
+        assert_eq!(
+            p.resolve([None, OK], &mut rng)[1],
+            Fate::Kept { done: false }
+        );
+        assert!(p.is_finished());
+        assert_eq!(p.kept(Direction::Forward) + p.kept(Direction::Backward), 5);
+
+        // A split that gives one direction nothing drops that direction's first prediction.
+        let mut q = PathState::new(mode, &mut rng);
+        let f = q.resolve([ok(0.1), ok(10.0)], &mut rng);
+        assert_eq!(f, [Fate::Kept { done: false }, Fate::Dropped]);
+        assert_eq!(q.split(Direction::Forward), 5);
+        // An invalid first predecessor counts as infinitely uncertain.
+        let mut r = PathState::new(mode, &mut rng);
+        let invalid = Some(StepOutcome {
+            error: 0.0,
+            verdict: Verdict::Invalid,
+        });
+        assert_eq!(
+            r.resolve([ok(1.0), invalid], &mut rng),
+            [Fate::Kept { done: false }, Fate::Dropped]
+        );
+        assert_eq!(r.split(Direction::Forward), 5);
     }
 }
