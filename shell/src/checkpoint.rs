@@ -28,7 +28,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use thiserror::Error;
 
 /// The checkpoint format this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 const MAGIC: [u8; 8] = *b"DEMBPOCK";
 const HEADER_LEN: usize = 8 + 4 + 8;
 const TRAILER_LEN: usize = 4;
@@ -711,14 +711,17 @@ mod tests {
                 Err(CheckpointError::Truncated { .. } | CheckpointError::NotACheckpoint(_))
             ));
         }
-        let mut v2 = file.clone();
-        v2[8..12].copy_from_slice(&2u32.to_le_bytes());
-        let err = decode(path, &v2).unwrap_err();
+        let mut old = file.clone();
+        old[8..12].copy_from_slice(&(FORMAT_VERSION - 1).to_le_bytes());
+        let err = decode(path, &old).unwrap_err();
         assert!(
-            matches!(err, CheckpointError::Version { found: 2, .. }),
+            matches!(err, CheckpointError::Version { found, .. } if found == FORMAT_VERSION - 1),
             "{err}"
         );
-        assert!(err.to_string().contains("reads version 1"));
+        assert!(
+            err.to_string()
+                .contains(&format!("reads version {FORMAT_VERSION}"))
+        );
         assert!(matches!(
             decode(path, b"PK\x03\x04 not a checkpoint"),
             Err(CheckpointError::NotACheckpoint(_))

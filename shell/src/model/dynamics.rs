@@ -135,6 +135,10 @@ pub struct DynamicsModel {
     /// data's range widened by its own width plus one on each side (see [`Self::sane_range`]).
     pred_low: Vec<f32>,
     pred_high: Vec<f32>,
+    /// The rows (indices into the data of the last [`Self::train`] call) of that call's holdout
+    /// split, ascending: never trained on that round, so stage 2 and the error-growth
+    /// measurement are held out on them. Not checkpointed: it is used within the round only.
+    holdout_rows: Vec<u32>,
 }
 
 impl DynamicsModel {
@@ -168,6 +172,7 @@ impl DynamicsModel {
             train_ws,
             pred_low: vec![f32::MIN; obs_dim + 1],
             pred_high: vec![f32::MAX; obs_dim + 1],
+            holdout_rows: Vec::new(),
         })
     }
 
@@ -185,6 +190,10 @@ impl DynamicsModel {
     }
     pub fn target_norm(&self) -> &Standardizer<f32> {
         &self.target_norm
+    }
+    /// The holdout rows of the last [`Self::train`] call (ascending indices into its data).
+    pub fn holdout_rows(&self) -> &[u32] {
+        &self.holdout_rows
     }
     pub fn elites(&self) -> &[usize] {
         &self.elites
@@ -265,6 +274,9 @@ impl DynamicsModel {
             .min(self.cfg.max_holdout)
             .max(1);
         let (hold_idx, train_idx) = order.split_at(holdout);
+        self.holdout_rows.clear();
+        self.holdout_rows.extend(hold_idx.iter().map(|&i| i as u32));
+        self.holdout_rows.sort_unstable();
         let gather = |idx: &[usize], src: &[f32], w: usize| -> Vec<f32> {
             let mut out = Vec::with_capacity(idx.len() * w);
             for &i in idx {

@@ -4,6 +4,7 @@
 
 pub mod dataset;
 pub mod dynamics;
+pub mod growth;
 pub mod reverse_policy;
 pub mod rollout;
 pub mod stage2;

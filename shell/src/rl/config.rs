@@ -570,7 +570,7 @@ mod tests {
         assert_eq!(c.sac.target_entropy, Some(-1.0));
         assert_eq!(
             c.model_based.rollout,
-            super::super::model_based::RolloutKind::AdaptiveLength
+            super::super::model_based::RolloutKind::AdaptiveSplit
         );
         let c = resolve(
             None,

@@ -33,6 +33,7 @@ use super::sac::{ActMode, PolicyWorkspace, Sac, SacConfig, UpdateStats};
 use super::train::{Learner, Metrics, Stream, TrainError, rng_stream};
 use crate::checkpoint::{CheckpointError, Persist, StateReader, StateWriter};
 use crate::env::{EnvSpec, Termination};
+use crate::model::growth::{RealRows, measure_growth};
 use crate::model::reverse_policy::{ReversePolicy, ReversePolicyConfig};
 use crate::model::rollout::{
     BatchPolicy, GemmRolloutModel, RolloutScratch, RoundBuffers, rollout_round,
@@ -47,15 +48,19 @@ use crate::nn::Gemm;
 pub enum RolloutKind {
     Forward,
     Bidirectional,
+    /// The paper's literal rule: keep the shorter of k1 ~ U{1..H−1} and H − k1.
     AdaptiveLength,
+    /// DEMBPO's budget split (docs/rollout.md), the default.
+    AdaptiveSplit,
     AdaptiveError,
 }
 
 impl RolloutKind {
-    pub const ALL: [RolloutKind; 4] = [
+    pub const ALL: [RolloutKind; 5] = [
         Self::Forward,
         Self::Bidirectional,
         Self::AdaptiveLength,
+        Self::AdaptiveSplit,
         Self::AdaptiveError,
     ];
 
@@ -64,8 +69,18 @@ impl RolloutKind {
             Self::Forward => "forward",
             Self::Bidirectional => "bidirectional",
             Self::AdaptiveLength => "adaptive-length",
+            Self::AdaptiveSplit => "adaptive-split",
             Self::AdaptiveError => "adaptive-error",
         }
+    }
+
+    /// Whether each start state's kept length depends on the round (so `D_model`'s window is
+    /// sized from what rounds actually keep, not from `H` per start).
+    pub fn is_adaptive(self) -> bool {
+        matches!(
+            self,
+            Self::AdaptiveLength | Self::AdaptiveSplit | Self::AdaptiveError
+        )
     }
 
     pub fn uses_backward(self) -> bool {
@@ -75,7 +90,7 @@ impl RolloutKind {
     pub fn parse(s: &str) -> Result<Self, ConfigError> {
         Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| {
             ConfigError::Invalid(format!(
-                "unknown rollout mode '{s}'; valid: forward, bidirectional, adaptive-length, adaptive-error"
+                "unknown rollout mode '{s}'; valid: forward, bidirectional, adaptive-length, adaptive-split, adaptive-error"
             ))
         })
     }
@@ -182,7 +197,7 @@ impl Default for ModelBasedConfig {
             backward_horizon: None,
             real_ratio: 0.05,
             updates_per_step: 20,
-            rollout: RolloutKind::AdaptiveLength,
+            rollout: RolloutKind::AdaptiveSplit,
             lambda: Lambda(LambdaSchedule::DECAY),
             bias: BiasEstimate::Data,
             epsilon_quantile: 0.9,
@@ -210,8 +225,9 @@ impl ModelBasedConfig {
         })
     }
 
-    /// The rollout mode at horizon `h` (and ε for adaptive-error).
-    pub fn mode(&self, h: u32, epsilon: f32) -> RolloutMode {
+    /// The rollout mode at horizon `h` (with ε for adaptive-error and the models' error growth
+    /// `[forward, backward]` for adaptive-split).
+    pub fn mode(&self, h: u32, epsilon: f32, growth: [f32; 2]) -> RolloutMode {
         match self.rollout {
             RolloutKind::Forward => RolloutMode::Forward { horizon: h },
             RolloutKind::Bidirectional => RolloutMode::Bidirectional {
@@ -219,6 +235,7 @@ impl ModelBasedConfig {
                 backward: self.backward_horizon.unwrap_or(h),
             },
             RolloutKind::AdaptiveLength => RolloutMode::AdaptiveLength { horizon: h },
+            RolloutKind::AdaptiveSplit => RolloutMode::AdaptiveSplit { horizon: h, growth },
             RolloutKind::AdaptiveError => RolloutMode::AdaptiveError {
                 horizon: h,
                 epsilon,
@@ -239,7 +256,7 @@ impl ModelBasedConfig {
     /// newest samples. The memory is allocated once at the longest horizon
     /// ([`Self::pool_capacity`]) and sampling is limited to this window ([`Pool::set_window`]).
     pub fn pool_window(&self, h: u32) -> Result<usize, ConfigError> {
-        let per_start = u64::from(self.mode(h, 0.0).max_transitions());
+        let per_start = u64::from(self.mode(h, 0.0, [1.0; 2]).max_transitions());
         let rounds =
             (self.retain_epochs * self.epoch_length).div_ceil(self.model_train_freq.max(1));
         let cap = rounds
@@ -331,12 +348,12 @@ pub fn variant_defaults(algo: &str) -> Option<(RolloutKind, LambdaSchedule, Bias
             BiasEstimate::Disagreement,
         ),
         "dembpo" => (
-            RolloutKind::AdaptiveLength,
+            RolloutKind::AdaptiveSplit,
             LambdaSchedule::DECAY,
             BiasEstimate::Data,
         ),
         "dembpo-no-constraint" => (
-            RolloutKind::AdaptiveLength,
+            RolloutKind::AdaptiveSplit,
             LambdaSchedule::None,
             BiasEstimate::Data,
         ),
@@ -353,7 +370,7 @@ pub fn variant_defaults(algo: &str) -> Option<(RolloutKind, LambdaSchedule, Bias
 const REVERSE_NLL: &str = "model/reverse_nll";
 
 /// `model.csv`: one row per model round.
-pub const MODEL_COLUMNS: [&str; 36] = [
+pub const MODEL_COLUMNS: [&str; 47] = [
     "round",
     "step",
     "epoch",
@@ -390,6 +407,22 @@ pub const MODEL_COLUMNS: [&str; 36] = [
     "rollout/pool_size",
     "rollout/pool_backward_fraction",
     "rollout/clipped",
+    // Imagined transitions kept this round, both directions.
+    "rollout/kept",
+    // adaptive-split: mean k1, mean k2 over start states, and the fractions of start states whose
+    // whole budget went forward (k2 = 0) or backward (k1 = 0).
+    "rollout/split_forward_mean",
+    "rollout/split_backward_mean",
+    "rollout/split_forward_only",
+    "rollout/split_backward_only",
+    // Open-loop error on held-out real segments (docs/rollout.md): the fitted per-step growth,
+    // the error after one step and after H steps, per model.
+    "model/forward_growth",
+    "model/forward_error_1",
+    "model/forward_error_h",
+    "model/backward_growth",
+    "model/backward_error_1",
+    "model/backward_error_h",
 ];
 
 /// `timing.csv`: wall-clock seconds per phase since the previous round.
@@ -476,6 +509,62 @@ impl PoolDirections {
     }
 }
 
+/// adaptive-split's split over one round's start states.
+#[derive(Clone, Copy)]
+struct SplitSummary {
+    /// Mean steps given to each direction.
+    mean: [f64; 2],
+    /// Fraction of start states whose whole budget went to one direction.
+    only: [f64; 2],
+}
+
+impl SplitSummary {
+    /// `None` when no path was split (the other modes).
+    fn of(paths: &[dembpo_core::rollout::PathState]) -> Option<Self> {
+        let k = |p: &dembpo_core::rollout::PathState| {
+            [p.split(Direction::Forward), p.split(Direction::Backward)]
+        };
+        let n = paths.iter().filter(|p| k(p) != [0, 0]).count();
+        if n == 0 {
+            return None;
+        }
+        let (mut sum, mut only) = ([0u64; 2], [0u64; 2]);
+        for p in paths {
+            let [f, b] = k(p);
+            sum[0] += u64::from(f);
+            sum[1] += u64::from(b);
+            only[0] += u64::from(f > 0 && b == 0);
+            only[1] += u64::from(b > 0 && f == 0);
+        }
+        let m = n as f64;
+        Some(Self {
+            mean: sum.map(|x| x as f64 / m),
+            only: only.map(|x| x as f64 / m),
+        })
+    }
+}
+
+/// The transitions kept by the last rounds that `D_model` retains: the adaptive modes' window.
+#[derive(Default)]
+struct KeptWindow {
+    rounds: VecDeque<u64>,
+}
+
+impl KeptWindow {
+    /// Records this round's kept transitions; returns the window: what the last
+    /// `retain_epochs × epoch_length / model_train_freq` rounds kept.
+    fn push(&mut self, kept: u64, cfg: &ModelBasedConfig) -> usize {
+        let keep = (cfg.retain_epochs * cfg.epoch_length)
+            .div_ceil(cfg.model_train_freq.max(1))
+            .max(1) as usize;
+        self.rounds.push_back(kept);
+        while self.rounds.len() > keep {
+            self.rounds.pop_front();
+        }
+        usize::try_from(self.rounds.iter().sum::<u64>()).unwrap_or(usize::MAX)
+    }
+}
+
 /// Wall-clock seconds per phase.
 #[derive(Default)]
 struct Timing {
@@ -510,6 +599,7 @@ pub struct ModelBasedLearner {
     timing_log: CsvLog,
     timing: Timing,
     pool_dirs: PoolDirections,
+    kept_window: KeptWindow,
     reverse_nll: (f64, u64),
 }
 
@@ -604,6 +694,7 @@ impl ModelBasedLearner {
             round: 0,
             timing: Timing::default(),
             pool_dirs: PoolDirections::default(),
+            kept_window: KeptWindow::default(),
             reverse_nll: (0.0, 0),
         })
     }
@@ -884,12 +975,34 @@ impl ModelBasedLearner {
         } else {
             0.0
         };
-        let mode = self.cfg.mode(h, epsilon);
+        // Each model's open-loop error growth over H steps on segments anchored at its stage-1
+        // holdout rows (deterministic: no random draws), which adaptive-split splits by.
+        let real = replay.real();
+        let rows = RealRows {
+            obs: real.observations(),
+            actions: real.actions(),
+            next_obs: real.next_observations(),
+            terminated: real.terminated(),
+            obs_dim: self.spec.obs_dim,
+            act_dim: self.spec.act_dim,
+        };
+        let growth_of = |m: &DynamicsModel| measure_growth(m, &rows, m.holdout_rows(), h as usize);
+        let fwd_growth = growth_of(&self.forward).map_err(model_error)?;
+        let bwd_growth = match self.backward.as_ref() {
+            Some(b) => Some(growth_of(b).map_err(model_error)?),
+            None => None,
+        };
+        let growth = [fwd_growth.rate, bwd_growth.as_ref().map_or(1.0, |g| g.rate)];
+        let mode = self.cfg.mode(h, epsilon, growth);
         let n = self.cfg.rollout_batch;
         // NOTE: the pool is as large as this horizon needs (MBPO's reallocation): older
-        // imagined transitions beyond it are no longer drawn.
-        let window = self.cfg.pool_window(h)?;
-        replay.model_mut().set_window(window);
+        // imagined transitions beyond it are no longer drawn. The adaptive modes keep a
+        // varying number per start state, so their window is set after the rollouts from the
+        // transitions the last rounds actually kept.
+        let mut window = self.cfg.pool_window(h)?;
+        if !self.cfg.rollout.is_adaptive() {
+            replay.model_mut().set_window(window);
+        }
         let starts = self.uniform_starts(replay.real(), n);
         let backward_starts = match self.cfg.rollout {
             RolloutKind::Bidirectional => {
@@ -901,7 +1014,9 @@ impl ModelBasedLearner {
         let start_backward: &[f32] = match self.cfg.rollout {
             RolloutKind::Forward => &[],
             RolloutKind::Bidirectional => &backward_starts,
-            RolloutKind::AdaptiveLength | RolloutKind::AdaptiveError => &starts,
+            RolloutKind::AdaptiveLength
+            | RolloutKind::AdaptiveSplit
+            | RolloutKind::AdaptiveError => &starts,
         };
         let mut counts = [0usize; 2];
         let model_pool = replay.model_mut();
@@ -955,6 +1070,12 @@ impl ModelBasedLearner {
         if let Some(e) = push_error {
             return Err(e.into());
         }
+        if self.cfg.rollout.is_adaptive() {
+            window = self
+                .kept_window
+                .push((counts[0] + counts[1]) as u64, &self.cfg);
+            replay.model_mut().set_window(window);
+        }
         // Interleaved per round in the pool; the FIFO bookkeeping only needs the counts.
         self.pool_dirs.push(counts[0], false, window);
         self.pool_dirs.push(counts[1], true, window);
@@ -977,6 +1098,7 @@ impl ModelBasedLearner {
         };
         let (fwd_len, fwd_err) = per_dir(Direction::Forward);
         let (bwd_len, bwd_err) = per_dir(Direction::Backward);
+        let split = SplitSummary::of(paths);
         let clipped = self.scratch.take_clipped();
         let t2 = Instant::now();
         self.timing.rollout += (t2 - t1).as_secs_f64();
@@ -1032,6 +1154,21 @@ impl ModelBasedLearner {
             Cell::Int(replay.model().window_len() as u64),
             Cell::Float(self.pool_dirs.backward_fraction()),
             Cell::Int(clipped),
+            Cell::Int((counts[0] + counts[1]) as u64),
+            Cell::from(split.map(|s| s.mean[0])),
+            Cell::from(split.map(|s| s.mean[1])),
+            Cell::from(split.map(|s| s.only[0])),
+            Cell::from(split.map(|s| s.only[1])),
+            Cell::Float(f64::from(fwd_growth.rate)),
+            Cell::Float(fwd_growth.per_step.first().copied().unwrap_or(f64::NAN)),
+            Cell::Float(fwd_growth.per_step.last().copied().unwrap_or(f64::NAN)),
+            Cell::from(bwd_growth.as_ref().map(|g| f64::from(g.rate))),
+            Cell::from(
+                bwd_growth
+                    .as_ref()
+                    .and_then(|g| g.per_step.first().copied()),
+            ),
+            Cell::from(bwd_growth.as_ref().and_then(|g| g.per_step.last().copied())),
         ];
         self.model_log.write_row(&row)?;
         let since = self
@@ -1101,6 +1238,10 @@ impl Persist for ModelBasedLearner {
             .flat_map(|&(n, b)| [n as u64, u64::from(b)])
             .collect();
         w.u64s("pool_runs", &runs);
+        w.u64s(
+            "kept_per_round",
+            &self.kept_window.rounds.iter().copied().collect::<Vec<_>>(),
+        );
         w.f64("reverse_nll_sum", self.reverse_nll.0);
         w.u64("reverse_nll_count", self.reverse_nll.1);
     }
@@ -1133,6 +1274,7 @@ impl Persist for ModelBasedLearner {
             }
         }
         self.pool_dirs = dirs;
+        self.kept_window.rounds = r.u64s("kept_per_round")?.into_iter().collect();
         self.reverse_nll = (r.f64("reverse_nll_sum")?, r.u64("reverse_nll_count")?);
         Ok(())
     }
