@@ -17,6 +17,13 @@
 //! composite loss (patience 10, relative improvement 1e-4), best weights restored — the stage-1
 //! weights count as the first candidate, so the objective never ends worse than stage 1 left it —
 //! and elites re-selected by holdout MSE. The ensemble keeps its per-layer weight decay.
+//!
+//! The real holdout is stage 1's own (the rows [`DynamicsModel::train`] held out this round, never
+//! trained on); batches come from the other rows, each member drawing from its own bootstrap
+//! resample of them, as in stage 1. A guard keeps stage 2 from buying its objective with real
+//! error: a step whose weights raise the elites' holdout MSE above stage 1's by more than
+//! `guard_tolerance` is never kept as the best (stage 2 ends earlier), and if the restored
+//! weights still do so on the whole stage-1 holdout, stage 2 is undone.
 
 use rand::Rng;
 use rand::seq::SliceRandom;
@@ -71,6 +78,9 @@ pub struct Stage2Config {
     pub holdout_rows: usize,
     /// Rows of each kind stage 2 draws its batches from (a random subset of what it is given).
     pub max_train_rows: usize,
+    /// The guard: the largest relative rise of the elites' real holdout MSE over stage 1's that
+    /// stage 2 may cause.
+    pub guard_tolerance: f64,
 }
 
 impl Default for Stage2Config {
@@ -84,6 +94,7 @@ impl Default for Stage2Config {
             bias: BiasEstimate::Data,
             holdout_rows: 2048,
             max_train_rows: 50_000,
+            guard_tolerance: 0.01,
         }
     }
 }
@@ -100,8 +111,32 @@ pub struct Stage2Report {
     pub steps: usize,
     pub best_step: usize,
     pub elites: Vec<usize>,
-    /// Holdout MSE of the means on real data, per member, after stage 2.
+    /// Holdout MSE of the means on stage 1's holdout rows, per member, after stage 2.
     pub holdout_mse: Vec<f64>,
+    /// The stage-1 elites' mean MSE on the same rows, before stage 2.
+    pub holdout_mse_before: f64,
+    /// What the guard did.
+    pub guard: Guard,
+}
+
+/// What stage 2's guard did in one call.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Guard {
+    /// It never had to act.
+    #[default]
+    Quiet,
+    /// It refused weights that lowered the objective but raised the holdout MSE, so stage 2
+    /// kept earlier weights.
+    Shortened,
+    /// The restored weights still raised the holdout MSE: stage 2 was undone.
+    Rejected,
+}
+
+impl Guard {
+    /// `model.csv`'s code: 0 quiet, 1 shortened, 2 rejected.
+    pub fn code(self) -> u64 {
+        self as u64
+    }
 }
 
 impl Stage2Report {
@@ -118,6 +153,14 @@ impl Stage2Report {
     }
 }
 
+/// Whether every member sees the same rows (holdout evaluation) or its own (training batches
+/// drawn from each member's bootstrap resample).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Pick {
+    Shared,
+    PerMember,
+}
+
 /// Fixed quantities of one kind of row: standardised inputs and, per member, the Gaussian the
 /// term compares M2 against (`[E][n][D]`).
 struct Rows {
@@ -128,10 +171,13 @@ struct Rows {
 }
 
 impl Rows {
+    /// The rows `idx` for every member ([`Pick::Shared`]), or member `m`'s own rows
+    /// `idx[m·b..(m + 1)·b]` ([`Pick::PerMember`], `idx.len() = e·b`).
     #[allow(clippy::too_many_arguments)]
     fn take(
         &self,
         idx: &[usize],
+        pick: Pick,
         e: usize,
         d_in: usize,
         d: usize,
@@ -142,8 +188,16 @@ impl Rows {
         x.clear();
         mean.clear();
         logvar.clear();
+        let b = match pick {
+            Pick::Shared => idx.len(),
+            Pick::PerMember => idx.len() / e,
+        };
         for m in 0..e {
-            for &i in idx {
+            let own = match pick {
+                Pick::Shared => idx,
+                Pick::PerMember => &idx[m * b..(m + 1) * b],
+            };
+            for &i in own {
                 x.extend_from_slice(&self.x[i * d_in..(i + 1) * d_in]);
                 let r = (m * self.n + i) * d..(m * self.n + i + 1) * d;
                 mean.extend_from_slice(&self.ref_mean[r.clone()]);
@@ -194,9 +248,14 @@ pub fn stage2_update<R: Rng>(
 
     // Real rows: inputs and targets, standardised by M2; the reference Gaussian of the data bias
     // is N(y, σ̂²) with σ̂ the stage-1 prediction.
+    // ⚠ The holdout is stage 1's own (never trained on this round): early stopping, the guard
+    // and the elites are judged on rows no stage of this round has fitted.
     let (mut xr, mut yr) = (Vec::new(), Vec::new());
     real.model_rows_into(model.config().direction, &mut xr, &mut yr);
-    let (real_train, real_hold) = split(real.len(), cfg, rng);
+    let (real_train, real_hold_all) = split_real(real.len(), model.holdout_rows(), cfg, rng);
+    let mut real_hold_step = real_hold_all.clone();
+    real_hold_step.shuffle(rng);
+    real_hold_step.truncate(cfg.holdout_rows.max(1));
     let real_rows = |idx: &[usize]| -> Result<Rows, Stage2Error> {
         let x = model.standardize_inputs(&gather(&xr, idx, d_in))?;
         let y = model.standardize_targets(&gather(&yr, idx, d))?;
@@ -212,7 +271,8 @@ pub fn stage2_update<R: Rng>(
         })
     };
     let real_train = real_rows(&real_train)?;
-    let real_hold = real_rows(&real_hold)?;
+    let real_hold = real_rows(&real_hold_step)?;
+    let real_hold_all = real_rows(&real_hold_all)?;
 
     // Shift rows: M1's Gaussians, converted into M2's standardised target units.
     let (shift_train, shift_hold) = split(n_shift, cfg, rng);
@@ -238,6 +298,12 @@ pub fn stage2_update<R: Rng>(
     let shift_train = shift_rows(&shift_train)?;
     let shift_hold = shift_rows(&shift_hold)?;
 
+    // Each member's bootstrap resample of the training rows of each kind, drawn once per call
+    // (stage 1 does the same); every step's batch comes from it.
+    let mut bootstrap =
+        |n: usize| -> Vec<usize> { (0..e * n).map(|_| rng.random_range(0..n)).collect() };
+    let (boot_r, boot_s) = (bootstrap(real_train.n), bootstrap(shift_train.n));
+
     let mut adam = Adam::new(AdamConfig::with_lr(cfg.lr), model.ensemble().params());
     let mut ws = model
         .ensemble()
@@ -246,55 +312,72 @@ pub fn stage2_update<R: Rng>(
     let terms = |model: &mut DynamicsModel,
                  rows: &Rows,
                  idx: &[usize],
+                 pick: Pick,
                  kind: Term,
                  scale: f64,
                  grad: bool,
                  ws: &mut _,
                  scratch: &mut Scratch| {
-        evaluate(model, rows, idx, kind, cfg.bias, scale, grad, ws, scratch)
+        evaluate(
+            model, rows, idx, pick, kind, cfg.bias, scale, grad, ws, scratch,
+        )
     };
 
+    let n_elites = model.config().elites.min(e);
     let hold_all_r: Vec<usize> = (0..real_hold.n).collect();
     let hold_all_s: Vec<usize> = (0..shift_hold.n).collect();
+    // (bias, shift, the would-be elites' real holdout MSE) on the per-step holdout rows.
     let holdout = |model: &mut DynamicsModel,
-                   ws: &mut _,
+                   ws: &mut crate::nn::ensemble::EnsembleWorkspace<f32>,
                    scratch: &mut Scratch|
-     -> Result<(f64, f64), Stage2Error> {
+     -> Result<(f64, f64, f64), Stage2Error> {
         let b = terms(
             model,
             &real_hold,
             &hold_all_r,
+            Pick::Shared,
             Term::Bias,
             1.0,
             false,
             ws,
             scratch,
         )?;
+        // The bias pass predicted every member on the real holdout rows: their MSE comes free.
+        let mse = member_mse(ws.mean(), &real_hold.ref_mean, e);
         let s = terms(
             model,
             &shift_hold,
             &hold_all_s,
+            Pick::Shared,
             Term::Shift,
             1.0,
             false,
             ws,
             scratch,
         )?;
-        Ok((b, s))
+        Ok((b, s, best_k_mean(&mse, n_elites)))
     };
-    let (bias_before, shift_before) = holdout(model, &mut ws, &mut scratch)?;
+    let stage1_elites = model.elites().to_vec();
+    let stage1_params = model.params().clone();
+    let before_all =
+        super::dynamics::elite_mean(&stage1_elites, &holdout_member_mse(model, &real_hold_all)?);
+    let (bias_before, shift_before, mse_before) = holdout(model, &mut ws, &mut scratch)?;
+    let guard_limit = mse_before * (1.0 + cfg.guard_tolerance);
     let objective = |b: f64, s: f64| lambda * b + (1.0 - lambda) * s;
     let mut best = objective(bias_before, shift_before);
     let mut best_params = model.params().clone();
     let (mut best_step, mut since, mut steps) = (0, 0, 0);
-    let mut idx_r = vec![0usize; cfg.batch];
-    let mut idx_s = vec![0usize; cfg.batch];
+    let mut guard = Guard::Quiet;
+    let mut idx_r = vec![0usize; e * cfg.batch];
+    let mut idx_s = vec![0usize; e * cfg.batch];
     while steps < cfg.max_steps {
-        for i in idx_r.iter_mut() {
-            *i = rng.random_range(0..real_train.n);
+        for (k, i) in idx_r.iter_mut().enumerate() {
+            let m = k / cfg.batch;
+            *i = boot_r[m * real_train.n + rng.random_range(0..real_train.n)];
         }
-        for i in idx_s.iter_mut() {
-            *i = rng.random_range(0..shift_train.n);
+        for (k, i) in idx_s.iter_mut().enumerate() {
+            let m = k / cfg.batch;
+            *i = boot_s[m * shift_train.n + rng.random_range(0..shift_train.n)];
         }
         model.ensemble_mut().params_mut().zero_grad();
         let mut loss = 0.0;
@@ -303,6 +386,7 @@ pub fn stage2_update<R: Rng>(
                 model,
                 &real_train,
                 &idx_r,
+                Pick::PerMember,
                 Term::Bias,
                 lambda,
                 true,
@@ -315,6 +399,7 @@ pub fn stage2_update<R: Rng>(
                 model,
                 &shift_train,
                 &idx_s,
+                Pick::PerMember,
                 Term::Shift,
                 1.0 - lambda,
                 true,
@@ -328,12 +413,18 @@ pub fn stage2_update<R: Rng>(
         adam.step(model.ensemble_mut().params_mut())?;
         steps += 1;
 
-        let (b, s) = holdout(model, &mut ws, &mut scratch)?;
+        let (b, s, mse) = holdout(model, &mut ws, &mut scratch)?;
         let obj = objective(b, s);
         if !obj.is_finite() {
             return Err(Stage2Error::NotFinite { step: steps });
         }
-        if obj < best && (best - obj) > cfg.min_rel_improvement * best.abs() {
+        let improves = obj < best && (best - obj) > cfg.min_rel_improvement * best.abs();
+        // NOTE: the guard — a lower objective bought with a higher real holdout error is not
+        // an improvement.
+        if improves && mse > guard_limit {
+            guard = Guard::Shortened;
+        }
+        if improves && mse <= guard_limit {
             best = obj;
             best_params.copy_values_from(model.params())?;
             best_step = steps;
@@ -349,28 +440,24 @@ pub fn stage2_update<R: Rng>(
         .ensemble_mut()
         .params_mut()
         .copy_values_from(&best_params)?;
-    let (bias_after, shift_after) = holdout(model, &mut ws, &mut scratch)?;
 
-    // Elites again, by holdout MSE of the means on real data.
-    let n = real_hold.n;
-    let (mut mean, mut logvar) = (vec![0.0; e * n * d], vec![0.0; e * n * d]);
-    model.predict_standardized_into(&real_hold.x, &mut mean, &mut logvar)?;
-    let holdout_mse: Vec<f64> = (0..e)
-        .map(|m| {
-            let block = m * n * d..(m + 1) * n * d;
-            let se: f64 = mean[block.clone()]
-                .iter()
-                .zip(&real_hold.ref_mean[block])
-                .map(|(a, b)| f64::from(a - b).powi(2))
-                .sum();
-            se / (n * d) as f64
-        })
-        .collect();
-    let mut ranked: Vec<usize> = (0..e).collect();
-    ranked.sort_by(|&a, &b| holdout_mse[a].total_cmp(&holdout_mse[b]));
-    let mut elites = ranked[..model.config().elites.min(e)].to_vec();
-    elites.sort_unstable();
+    // Elites again, by MSE of the means on the whole stage-1 holdout; undo stage 2 if it still
+    // raised that error.
+    let mut holdout_mse = holdout_member_mse(model, &real_hold_all)?;
+    let mut elites = best_members(&holdout_mse, n_elites);
+    if super::dynamics::elite_mean(&elites, &holdout_mse) > before_all * (1.0 + cfg.guard_tolerance)
+    {
+        guard = Guard::Rejected;
+        model
+            .ensemble_mut()
+            .params_mut()
+            .copy_values_from(&stage1_params)?;
+        holdout_mse = holdout_member_mse(model, &real_hold_all)?;
+        elites = stage1_elites;
+        best_step = 0;
+    }
     model.set_elites(elites.clone());
+    let (bias_after, shift_after, _) = holdout(model, &mut ws, &mut scratch)?;
     Ok(Stage2Report {
         lambda,
         bias_before,
@@ -381,7 +468,47 @@ pub fn stage2_update<R: Rng>(
         best_step,
         elites,
         holdout_mse,
+        holdout_mse_before: before_all,
+        guard,
     })
+}
+
+/// Per-member MSE of predicted means `[E][n][D]` against `reference` (same layout).
+fn member_mse(mean: &[f32], reference: &[f32], e: usize) -> Vec<f64> {
+    let block = mean.len() / e.max(1);
+    (0..e)
+        .map(|m| {
+            let r = m * block..(m + 1) * block;
+            let se: f64 = mean[r.clone()]
+                .iter()
+                .zip(&reference[r])
+                .map(|(a, b)| f64::from(a - b).powi(2))
+                .sum();
+            se / block.max(1) as f64
+        })
+        .collect()
+}
+
+/// Per-member MSE of the means on `rows` (real rows: the reference is the target).
+fn holdout_member_mse(model: &DynamicsModel, rows: &Rows) -> Result<Vec<f64>, Stage2Error> {
+    let (e, d) = (model.config().members, model.targets());
+    let (mut mean, mut logvar) = (vec![0.0; e * rows.n * d], vec![0.0; e * rows.n * d]);
+    model.predict_standardized_into(&rows.x, &mut mean, &mut logvar)?;
+    Ok(member_mse(&mean, &rows.ref_mean, e))
+}
+
+/// The `k` members of lowest MSE, ascending by index.
+fn best_members(mse: &[f64], k: usize) -> Vec<usize> {
+    let mut ranked: Vec<usize> = (0..mse.len()).collect();
+    ranked.sort_by(|&a, &b| mse[a].total_cmp(&mse[b]));
+    let mut out = ranked[..k.min(mse.len())].to_vec();
+    out.sort_unstable();
+    out
+}
+
+/// The mean of the `k` smallest values: the elites' MSE if they were chosen now.
+fn best_k_mean(mse: &[f64], k: usize) -> f64 {
+    super::dynamics::elite_mean(&best_members(mse, k), mse)
 }
 
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -419,6 +546,7 @@ fn evaluate(
     model: &mut DynamicsModel,
     rows: &Rows,
     idx: &[usize],
+    pick: Pick,
     term: Term,
     bias: BiasEstimate,
     scale: f64,
@@ -427,9 +555,13 @@ fn evaluate(
     s: &mut Scratch,
 ) -> Result<f64, Stage2Error> {
     let (e, d_in, d) = (model.config().members, model.inputs(), model.targets());
-    let b = idx.len();
+    let b = match pick {
+        Pick::Shared => idx.len(),
+        Pick::PerMember => idx.len() / e,
+    };
     rows.take(
         idx,
+        pick,
         e,
         d_in,
         d,
@@ -549,6 +681,28 @@ fn gather(src: &[f32], idx: &[usize], w: usize) -> Vec<f32> {
         out.extend_from_slice(&src[i * w..(i + 1) * w]);
     }
     out
+}
+
+/// Stage 1's holdout rows `holdout` (ascending indices into the `n` real rows) and a random
+/// training subset of at most `max_train_rows` of the others; a random split as [`split`] when
+/// the model holds no holdout for these rows (it was not trained on them).
+fn split_real<R: Rng>(
+    n: usize,
+    holdout: &[u32],
+    cfg: &Stage2Config,
+    rng: &mut R,
+) -> (Vec<usize>, Vec<usize>) {
+    if holdout.is_empty() || holdout.len() >= n || holdout.iter().any(|&h| h as usize >= n) {
+        return split(n, cfg, rng);
+    }
+    let mut held = vec![false; n];
+    for &h in holdout {
+        held[h as usize] = true;
+    }
+    let mut train: Vec<usize> = (0..n).filter(|&i| !held[i]).collect();
+    train.shuffle(rng);
+    train.truncate(cfg.max_train_rows);
+    (train, holdout.iter().map(|&h| h as usize).collect())
 }
 
 /// A random holdout of at most `holdout_rows` (and at most a fifth of the data) and a training
@@ -683,13 +837,17 @@ mod tests {
         let (first, second) = (system(1500, 1), system(3000, 2));
         let (m1, mut m2) = models(&first, &second);
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
+        let unguarded = Stage2Config {
+            guard_tolerance: f64::INFINITY,
+            ..cfg()
+        };
         let r = stage2_update(
             &mut m2,
             &m1,
             0.0,
             &second.view(),
             &first.inputs(),
-            &cfg(),
+            &unguarded,
             &mut rng,
         )
         .unwrap();
@@ -698,6 +856,83 @@ mod tests {
         assert!(r.shift_after < 0.7 * r.shift_before, "{r:?}");
         // The data fit pays for it: λ = 0 does not care about the bias.
         assert!(r.bias_after >= 0.9 * r.bias_before, "{r:?}");
+    }
+
+    #[test]
+    fn the_guard_keeps_stage_two_from_raising_the_holdout_error() {
+        // λ = 0 pulls M2 back to M1, which was fitted to other data: unguarded, the real
+        // holdout error rises (the test above); guarded, it may not rise by more than 1 %.
+        let (first, second) = (system(1500, 1), system(3000, 2));
+        let run = |tolerance: f64| {
+            let (m1, mut m2) = models(&first, &second);
+            let c = Stage2Config {
+                guard_tolerance: tolerance,
+                ..cfg()
+            };
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
+            stage2_update(
+                &mut m2,
+                &m1,
+                0.0,
+                &second.view(),
+                &first.inputs(),
+                &c,
+                &mut rng,
+            )
+            .unwrap()
+        };
+        let free = run(f64::INFINITY);
+        assert_eq!(free.guard, Guard::Quiet);
+        assert!(
+            free.elite_mse() > 1.01 * free.holdout_mse_before,
+            "unguarded λ = 0 should raise the error: {free:?}"
+        );
+        let guarded = run(0.01);
+        assert_ne!(guarded.guard, Guard::Quiet, "{guarded:?}");
+        assert!(
+            guarded.elite_mse() <= 1.01 * guarded.holdout_mse_before,
+            "{guarded:?}"
+        );
+        assert!(guarded.best_step < free.best_step, "{guarded:?} {free:?}");
+    }
+
+    #[test]
+    fn the_holdout_is_stage_one_s_and_never_a_training_row() {
+        let (first, second) = (system(1500, 3), system(3000, 4));
+        let (m1, mut m2) = models(&first, &second);
+        let holdout = m2.holdout_rows().to_vec();
+        assert_eq!(holdout.len(), 600, "20 % of 3000");
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+        let (train, hold) = split_real(3000, &holdout, &cfg(), &mut rng);
+        assert_eq!(
+            hold,
+            holdout.iter().map(|&h| h as usize).collect::<Vec<_>>()
+        );
+        assert_eq!(train.len(), 2400);
+        assert!(
+            train
+                .iter()
+                .all(|i| holdout.binary_search(&(*i as u32)).is_err())
+        );
+        // Stage 1 reported its elites' MSE on the same rows: stage 2's "before" is that figure.
+        let mut again = m1.clone();
+        let report = again.train(&second.view()).unwrap();
+        let r = stage2_update(
+            &mut m2,
+            &m1,
+            0.8,
+            &second.view(),
+            &first.inputs(),
+            &cfg(),
+            &mut rng,
+        )
+        .unwrap();
+        assert!(
+            (r.holdout_mse_before - report.elite_mse()).abs() <= 1e-5 * report.elite_mse(),
+            "{} vs stage 1's {}",
+            r.holdout_mse_before,
+            report.elite_mse()
+        );
     }
 
     #[test]

@@ -370,7 +370,7 @@ pub fn variant_defaults(algo: &str) -> Option<(RolloutKind, LambdaSchedule, Bias
 const REVERSE_NLL: &str = "model/reverse_nll";
 
 /// `model.csv`: one row per model round.
-pub const MODEL_COLUMNS: [&str; 47] = [
+pub const MODEL_COLUMNS: [&str; 51] = [
     "round",
     "step",
     "epoch",
@@ -423,6 +423,12 @@ pub const MODEL_COLUMNS: [&str; 47] = [
     "model/backward_growth",
     "model/backward_error_1",
     "model/backward_error_h",
+    // Stage 2 on stage 1's holdout rows: the stage-1 elites' MSE there before stage 2 (compare
+    // with model/stage2_holdout_mse after it), and its guard (0 quiet, 1 shortened, 2 undone).
+    "model/stage2_holdout_mse_before",
+    "model/stage2_guard",
+    "model/bwd_stage2_holdout_mse_before",
+    "model/bwd_stage2_guard",
 ];
 
 /// `timing.csv`: wall-clock seconds per phase since the previous round.
@@ -1169,6 +1175,14 @@ impl ModelBasedLearner {
                     .and_then(|g| g.per_step.first().copied()),
             ),
             Cell::from(bwd_growth.as_ref().and_then(|g| g.per_step.last().copied())),
+            Cell::from(s2(&fwd_stage2, |r| r.holdout_mse_before)),
+            fwd_stage2
+                .as_ref()
+                .map_or(Cell::Empty, |r| Cell::Int(r.guard.code())),
+            Cell::from(s2(&bwd_stage2, |r| r.holdout_mse_before)),
+            bwd_stage2
+                .as_ref()
+                .map_or(Cell::Empty, |r| Cell::Int(r.guard.code())),
         ];
         self.model_log.write_row(&row)?;
         let since = self
