@@ -88,6 +88,28 @@ pub fn fill_standard_normal<R: RngCore + ?Sized>(rng: &mut R, out: &mut [f32]) {
     }
 }
 
+/// One standard normal draw truncated to `[−bound, bound]`, by rejection (scipy's `truncnorm`
+/// distribution; at `bound = 2` 95.4 % of draws are accepted). `bound` must be positive.
+pub fn truncated_standard_normal<R: RngCore + ?Sized>(rng: &mut R, bound: f32) -> f32 {
+    loop {
+        let z = standard_normal(rng);
+        if z.abs() <= bound {
+            return z;
+        }
+    }
+}
+
+/// Fills `out` with independent standard normals truncated to `[−bound, bound]`.
+pub fn fill_truncated_standard_normal<R: RngCore + ?Sized>(
+    rng: &mut R,
+    out: &mut [f32],
+    bound: f32,
+) {
+    for x in out {
+        *x = truncated_standard_normal(rng, bound);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -136,5 +158,20 @@ mod tests {
                 standard_normal(&mut b).to_bits()
             );
         }
+    }
+
+    #[test]
+    fn truncated_normals_stay_inside_and_keep_their_spread() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
+        let mut z = [0.0f32; 20_000];
+        fill_truncated_standard_normal(&mut rng, &mut z, 2.0);
+        assert!(z.iter().all(|x| x.abs() <= 2.0));
+        let n = z.len() as f64;
+        let mean = z.iter().map(|&x| f64::from(x)).sum::<f64>() / n;
+        let var = z.iter().map(|&x| f64::from(x).powi(2)).sum::<f64>() / n - mean * mean;
+        // The variance of N(0, 1) truncated to ±2 is 1 − 4φ(2)/(2Φ(2) − 1) = 0.7737.
+        assert!(mean.abs() < 0.02, "{mean}");
+        assert!((var - 0.7737).abs() < 0.02, "{var}");
+        assert!(z.iter().any(|x| x.abs() > 1.9), "the tails reach the bound");
     }
 }

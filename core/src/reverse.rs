@@ -4,12 +4,28 @@
 //! / [`crate::gaussian::REVERSE_LOGVAR_MAX`]). Samples are clipped to the normalised action
 //! bounds [−1, 1].
 
-use crate::gaussian::{soft_bound_logvar, std_from_logvar};
+use crate::gaussian::soft_bound_logvar;
 use crate::network::{InferenceError, Network};
-use crate::random::fill_standard_normal;
+use crate::random::fill_truncated_standard_normal;
 use crate::weights::decode::f32_at;
 use crate::weights::{NetworkKind, WeightError};
 use rand_core::RngCore;
+
+/// The reverse policy's sampling σ: BMPO's `backward_policy_var` = 0.01 (every config of
+/// `TJU-DRL-LAB/AI-Optimizer/modelbased-rl/BMPO`), σ = 0.1.
+pub const REVERSE_SAMPLE_STD: f32 = 0.1;
+
+/// The reverse policy's noise is a standard normal truncated to ±2 (BMPO: `truncnorm(-2, 2)`).
+pub const REVERSE_TRUNCATION: f32 = 2.0;
+
+/// `action ← clip(action + REVERSE_SAMPLE_STD·z, −1, 1)` for means `action` and truncated
+/// standard normals `z` (one per element): the reverse policy's sampling rule, shared by the
+/// shell's batched rollouts and [`ReversePolicy::sample_into`].
+pub fn reverse_sample_into(action: &mut [f32], z: &[f32]) {
+    for (x, &e) in action.iter_mut().zip(z) {
+        *x = (*x + REVERSE_SAMPLE_STD * e).clamp(-1.0, 1.0);
+    }
+}
 
 /// The reverse policy with at most `L` layers of width ≤ `W`.
 #[derive(Clone, Debug)]
@@ -59,7 +75,9 @@ impl<'a, const L: usize, const W: usize> ReversePolicy<'a, L, W> {
         Ok(())
     }
 
-    /// A sample `clip(mean + σ·ε, −1, 1)` with ε from Box–Muller on `rng`.
+    /// A sample as BMPO draws it (`_get_before_action` with `backward_policy_var` 0.01):
+    /// `clip(mean + REVERSE_SAMPLE_STD·ε, −1, 1)`, ε a standard normal truncated to
+    /// ±[`REVERSE_TRUNCATION`]. The learned variance is trained but not used for sampling.
     pub fn sample_into<R: RngCore + ?Sized>(
         &mut self,
         next_state: &[f32],
@@ -75,10 +93,8 @@ impl<'a, const L: usize, const W: usize> ReversePolicy<'a, L, W> {
                 .get_mut(..a)
                 .ok_or(InferenceError::DimensionMismatch)?,
         )?;
-        fill_standard_normal(rng, &mut self.eps[..a]);
-        for ((x, &lv), &e) in action.iter_mut().zip(&logvar[..a]).zip(&self.eps[..a]) {
-            *x = (*x + std_from_logvar(lv) * e).clamp(-1.0, 1.0);
-        }
+        fill_truncated_standard_normal(rng, &mut self.eps[..a], REVERSE_TRUNCATION);
+        reverse_sample_into(action, &self.eps[..a]);
         Ok(())
     }
 }

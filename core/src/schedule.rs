@@ -1,5 +1,6 @@
 //! Schedules: the bias–shift weight λ(t) of stage 2 (docs/design.md §1.3) and the rollout-horizon
-//! schedule `[e0, e1, h0, h1]` (docs/design.md §1.1, MBPO's `rollout_schedule`).
+//! schedule `[e0, e1, h0, h1]` (docs/design.md §1.1, MBPO's `rollout_schedule`), and BMPO's β
+//! schedule `[e0, e1, β0, β1]` of its value-weighted start states.
 
 use core::fmt;
 
@@ -24,6 +25,8 @@ pub enum ScheduleError {
     LambdaOutOfRange,
     /// The epoch length is 0.
     ZeroEpochLength,
+    /// A β of BMPO's schedule is negative or not finite.
+    BadBeta,
 }
 
 impl fmt::Display for ScheduleError {
@@ -33,6 +36,7 @@ impl fmt::Display for ScheduleError {
             Self::ZeroHorizon => "horizon must be at least 1",
             Self::LambdaOutOfRange => "lambda parameters must lie in [0, 1] and k >= 0",
             Self::ZeroEpochLength => "epoch length must be at least 1",
+            Self::BadBeta => "beta must be a finite number >= 0",
         })
     }
 }
@@ -228,9 +232,76 @@ impl HorizonSchedule {
     }
 }
 
+/// BMPO's β for its value-weighted start states (`_set_beta` in `bmpo.py`): `[e0, e1, β0, β1]`,
+/// β0 up to epoch e0, then linear to β1 at e1, β1 after — the horizon rule in floating point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BetaSchedule {
+    e0: u32,
+    e1: u32,
+    b0: f64,
+    b1: f64,
+}
+
+impl BetaSchedule {
+    /// BMPO's Hopper config (`config/hopper.py`): `[20, 30, 0.004, 0.003]`.
+    pub const HOPPER: Self = Self {
+        e0: 20,
+        e1: 30,
+        b0: 0.004,
+        b1: 0.003,
+    };
+
+    /// `[e0, e1, β0, β1]`; needs `e0 ≤ e1` and finite β ≥ 0.
+    pub fn new(e0: u32, e1: u32, b0: f64, b1: f64) -> Result<Self, ScheduleError> {
+        if e1 < e0 {
+            return Err(ScheduleError::EpochsOutOfOrder);
+        }
+        if !(b0.is_finite() && b1.is_finite() && b0 >= 0.0 && b1 >= 0.0) {
+            return Err(ScheduleError::BadBeta);
+        }
+        Ok(Self { e0, e1, b0, b1 })
+    }
+
+    /// `[e0, e1, β0, β1]`.
+    pub fn as_array(self) -> [f64; 4] {
+        [f64::from(self.e0), f64::from(self.e1), self.b0, self.b1]
+    }
+
+    /// β at epoch `epoch`.
+    pub fn beta(self, epoch: u32) -> f64 {
+        if epoch <= self.e0 {
+            return self.b0;
+        }
+        let dx = if self.e1 == self.e0 {
+            1.0
+        } else {
+            (f64::from(epoch - self.e0) / f64::from(self.e1 - self.e0)).min(1.0)
+        };
+        dx * (self.b1 - self.b0) + self.b0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn beta_follows_bmpo_s_linear_schedule() {
+        let b = BetaSchedule::HOPPER;
+        assert_eq!(b.beta(0), 0.004);
+        assert_eq!(b.beta(20), 0.004);
+        assert!((b.beta(25) - 0.0035).abs() < 1e-15);
+        assert_eq!(b.beta(30), 0.003);
+        assert_eq!(b.beta(500), 0.003);
+        assert_eq!(
+            BetaSchedule::new(3, 2, 0.1, 0.1),
+            Err(ScheduleError::EpochsOutOfOrder)
+        );
+        assert_eq!(
+            BetaSchedule::new(0, 1, -0.1, 0.1),
+            Err(ScheduleError::BadBeta)
+        );
+    }
 
     #[test]
     fn decay_ends_and_middle() {

@@ -607,3 +607,70 @@ fn adaptive_split_keeps_h_per_start_with_a_split_that_follows_each_state_s_error
     );
     assert_eq!(r.unwrap_err(), RolloutError::InvalidGrowth);
 }
+
+#[test]
+fn epsilon_calibrated_on_unbounded_paths_binds() {
+    // One-step errors vary between start states (0.05 to 0.25, in path order, both directions).
+    let n = 200;
+    let h = 6;
+    let errors = |dir: Direction| {
+        let mut row = 0usize;
+        move |d: Direction, _| {
+            let i = row;
+            if d == dir {
+                row += 1;
+            }
+            0.05 + 0.2 * ((i * 37) % n) as f32 / n as f32
+        }
+    };
+    let mut m = Line {
+        err: {
+            let (mut f, mut b) = (errors(Direction::Forward), errors(Direction::Backward));
+            move |d: Direction, s| match d {
+                Direction::Forward => f(d, s),
+                Direction::Backward => b(d, s),
+            }
+        },
+        batches: vec![],
+    };
+    let unbounded = RolloutMode::AdaptiveError {
+        horizon: h,
+        epsilon: f32::INFINITY,
+    };
+    let (c, paths) = run_line(unbounded, n, &mut m, &mut AlwaysValid, 3);
+    assert_eq!(
+        c.kept.len(),
+        n * h as usize,
+        "without a bound every path keeps H"
+    );
+    let mut acc: Vec<f32> = paths
+        .iter()
+        .flat_map(|p| {
+            Direction::BOTH
+                .into_iter()
+                .filter(|&d| p.kept(d) > 0)
+                .map(|d| p.accumulated_error(d))
+        })
+        .collect();
+    let eps = dembpo_core::rollout::calibrate_epsilon(&mut acc, 0.5, 1.0).unwrap();
+    let bounded = RolloutMode::AdaptiveError {
+        horizon: h,
+        epsilon: eps,
+    };
+    let (c, paths) = run_line(bounded, n, &mut m, &mut AlwaysValid, 3);
+    let short = paths
+        .iter()
+        .filter(|p| p.kept(Direction::Forward) + p.kept(Direction::Backward) < h)
+        .count();
+    // ε binds: a good share of paths end before H, and none goes past its ε.
+    assert!(
+        short > n / 10,
+        "ε = {eps}: {short} of {n} paths ended early"
+    );
+    assert!(c.kept.len() < n * h as usize);
+    for p in &paths {
+        for d in Direction::BOTH {
+            assert!(p.accumulated_error(d) <= eps, "{eps}");
+        }
+    }
+}

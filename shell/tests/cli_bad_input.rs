@@ -73,7 +73,7 @@ fn unknown_names_are_refused_with_the_nearest_valid_one() {
     );
     refused(
         &["--algo", "dembpo", "--rollout", "sideways"],
-        "unknown rollout mode 'sideways'; valid: forward, bidirectional, adaptive-length, adaptive-error",
+        "unknown rollout mode 'sideways'; valid: forward, bidirectional, adaptive-length, adaptive-split, adaptive-error",
     );
     refused(
         &["--algo", "dembpo", "--lambda", "constant:2"],

@@ -33,7 +33,7 @@ fn show_resolves_presets_and_round_trips() {
         "lambda = \"inverted\"",
         "real_ratio = 0.1",
         "target_entropy = -4.0",
-        "rollout = \"adaptive-length\"",
+        "rollout = \"adaptive-split\"",
     ] {
         assert!(
             text.lines().any(|l| l == line),

@@ -349,7 +349,7 @@ fn damaged_checkpoints_are_refused_and_the_previous_one_resumes() {
         (
             "version",
             |b| b[8..12].copy_from_slice(&7u32.to_le_bytes()),
-            "checkpoint format version 7, but this dembpo reads version 1",
+            "checkpoint format version 7, but this dembpo reads version 2",
         ),
     ];
     for (name, damage, message) in cases {

@@ -56,8 +56,8 @@ pub struct TrainArgs {
     /// λ schedule of stage 2 (model-based algorithms): decay, constant:C, inverted or none.
     #[arg(long)]
     pub lambda: Option<String>,
-    /// Rollout mode (model-based algorithms): forward, bidirectional, adaptive-length or
-    /// adaptive-error.
+    /// Rollout mode (model-based algorithms): forward, bidirectional, adaptive-split (DEMBPO's
+    /// default), adaptive-length (the paper's literal shorter-path rule) or adaptive-error.
     #[arg(long)]
     pub rollout: Option<String>,
     /// A TOML configuration (e.g. a run folder's config.toml, or one of configs/).

@@ -1,14 +1,16 @@
 //! The reverse policy π⁻¹(a | s') of docs/design.md §1.4 (after BMPO): which action led into a state.
 //! An MLP 2×256 ReLU with a Gaussian head — mean squashed by tanh into the normalised action box,
 //! log-variance soft-bounded to [−10, 1] — trained by maximum likelihood on the most recent
-//! 10 000 real transitions, one Adam step (lr 3e-4, batch 256) per environment step. Samples are
-//! clipped to the action bounds [−1, 1]. Backward rollouts use it to choose the action of each
-//! generated predecessor.
+//! 10 000 real transitions after the random warm-up, one Adam step (lr 3e-4, batch 256) per
+//! environment step. Samples are drawn as BMPO draws them: the mean plus a fixed σ = 0.1 times a
+//! standard normal truncated to ±2, clipped to [−1, 1] (the core's `reverse_sample_into`).
+//! Backward rollouts use it to choose the action of each generated predecessor.
 
 use std::sync::Arc;
 
-use dembpo_core::gaussian::{REVERSE_LOGVAR_MAX, REVERSE_LOGVAR_MIN, std_from_logvar};
-use dembpo_core::random::fill_standard_normal;
+use dembpo_core::gaussian::{REVERSE_LOGVAR_MAX, REVERSE_LOGVAR_MIN};
+use dembpo_core::random::fill_truncated_standard_normal;
+use dembpo_core::reverse::{REVERSE_TRUNCATION, reverse_sample_into};
 use rand::{Rng, RngCore};
 
 use super::rollout::BatchPolicy;
@@ -24,8 +26,11 @@ pub struct ReversePolicyConfig {
     pub hidden: Vec<usize>,
     pub lr: f64,
     pub batch: usize,
-    /// Train on the last this many real transitions.
+    /// Train on the last this many real transitions …
     pub recent: usize,
+    /// … leaving out the first `skip` (the random warm-up, whose actions no policy chose) once
+    /// at least a batch of later ones exists; until then the warm-up is all there is.
+    pub skip: usize,
 }
 
 impl Default for ReversePolicyConfig {
@@ -35,6 +40,7 @@ impl Default for ReversePolicyConfig {
             lr: 3e-4,
             batch: 256,
             recent: 10_000,
+            skip: 0,
         }
     }
 }
@@ -126,7 +132,10 @@ impl ReversePolicy {
         if n == 0 {
             return Ok(f64::NAN);
         }
-        let first = n.saturating_sub(self.cfg.recent);
+        let mut first = n.saturating_sub(self.cfg.recent);
+        if n >= self.cfg.skip + b {
+            first = first.max(self.cfg.skip);
+        }
         for k in 0..b {
             let i = rng.random_range(first..n);
             row(
@@ -188,20 +197,18 @@ impl BatchPolicy for ReversePolicy {
         rng: &mut dyn RngCore,
         actions: &mut [f32],
     ) -> Result<(), String> {
-        // The log-variances go into a buffer kept between calls (taken out while predict_into
-        // borrows self).
+        // The log-variances (unused: BMPO samples with a fixed σ) go into a buffer kept between
+        // calls (taken out while predict_into borrows self).
         let mut logvar = std::mem::take(&mut self.sample_logvar);
         logvar.resize(actions.len(), 0.0);
         if let Err(e) = self.predict_into(states, actions, &mut logvar) {
             self.sample_logvar = logvar;
             return Err(e.to_string());
         }
-        self.noise.resize(actions.len(), 0.0);
-        fill_standard_normal(rng, &mut self.noise);
-        for ((a, lv), z) in actions.iter_mut().zip(&logvar).zip(&self.noise) {
-            *a = (*a + std_from_logvar(*lv) * z).clamp(-1.0, 1.0);
-        }
         self.sample_logvar = logvar;
+        self.noise.resize(actions.len(), 0.0);
+        fill_truncated_standard_normal(rng, &mut self.noise, REVERSE_TRUNCATION);
+        reverse_sample_into(actions, &self.noise);
         Ok(())
     }
 }
@@ -224,6 +231,7 @@ impl crate::checkpoint::Persist for ReversePolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dembpo_core::gaussian::std_from_logvar;
     use rand::SeedableRng;
     use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -284,5 +292,64 @@ mod tests {
         )
         .unwrap();
         assert!(out.iter().all(|v| (-1.0..=1.0).contains(v)));
+    }
+
+    #[test]
+    fn samples_are_the_mean_plus_bmpo_s_truncated_fixed_noise() {
+        let gemm: Arc<dyn Gemm<f32>> =
+            crate::nn::backend::default_f32(crate::nn::backend::DEFAULT_THREADS).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let cfg = ReversePolicyConfig {
+            hidden: vec![16],
+            ..Default::default()
+        };
+        let mut pi = ReversePolicy::new(cfg, 2, 1, gemm, &mut rng).unwrap();
+        let n = 4000;
+        let states: Vec<f32> = (0..n).flat_map(|_| [0.3f32, -0.2]).collect();
+        let (mut mean, mut logvar) = (vec![0.0; n], vec![0.0; n]);
+        pi.predict_into(&states, &mut mean, &mut logvar).unwrap();
+        let mut a = vec![0.0; n];
+        pi.sample_actions_into(&states, &mut rng, &mut a).unwrap();
+        let dev: Vec<f64> = a.iter().zip(&mean).map(|(x, m)| f64::from(x - m)).collect();
+        // |a − μ| ≤ 2σ = 0.2 (μ is well inside the box, so no clipping), whatever the learned σ.
+        assert!(
+            dev.iter().all(|d| d.abs() <= 0.2 + 1e-6),
+            "{:?}",
+            dev.iter().fold(0.0f64, |m, d| m.max(d.abs()))
+        );
+        let sd = (dev.iter().map(|d| d * d).sum::<f64>() / n as f64).sqrt();
+        // σ·sqrt(var of N(0,1) truncated to ±2) = 0.1 · 0.8796.
+        assert!((sd - 0.08796).abs() < 0.004, "{sd}");
+        assert!(
+            std_from_logvar(logvar[0]) > 0.3,
+            "the untrained learned σ is wide, and unused"
+        );
+    }
+
+    #[test]
+    fn training_skips_the_warm_up_once_later_rows_exist() {
+        let gemm: Arc<dyn Gemm<f32>> =
+            crate::nn::backend::default_f32(crate::nn::backend::DEFAULT_THREADS).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
+        let cfg = ReversePolicyConfig {
+            hidden: vec![16],
+            batch: 8,
+            skip: 100,
+            ..Default::default()
+        };
+        let mut pi = ReversePolicy::new(cfg, 1, 1, gemm, &mut rng).unwrap();
+        let mut seen = Vec::new();
+        for n in [50, 107, 108, 300] {
+            seen.clear();
+            pi.train_step(n, &mut rng, |i, x, y| {
+                seen.push(i);
+                x[0] = 0.0;
+                y[0] = 0.0;
+            })
+            .unwrap();
+            let lowest = *seen.iter().min().unwrap();
+            // Fewer than a batch past the warm-up (n < 108): the warm-up is all there is.
+            assert_eq!(lowest >= 100, n >= 108, "n = {n}: rows {seen:?}");
+        }
     }
 }

@@ -265,6 +265,13 @@ pub fn resolve(file: Option<&str>, sets: &[String]) -> Result<TrainConfig, Confi
         {
             merge(&mut table, parse_preset(env, preset)?);
         }
+        // ⚠ BMPO's own schedules (backward horizon, β) for the environments it publishes.
+        if algo == Algo::Bmpo
+            && let Some(env) = &env
+            && let Some(preset) = bmpo_preset(env)
+        {
+            merge(&mut table, parse_preset(env, preset)?);
+        }
         if let Some((rollout, lambda, bias)) = variant_defaults(algo.name()) {
             let variant = toml::Table::try_from(VariantTable {
                 model_based: VariantSettings {
@@ -364,6 +371,17 @@ fn parse_preset(env: &str, preset: &str) -> Result<toml::Table, ConfigError> {
 pub fn sac_preset(env: &str) -> Option<&'static str> {
     Some(match env {
         "InvertedPendulum-v5" => include_str!("../../../configs/sac/InvertedPendulum-v5.toml"),
+        _ => return None,
+    })
+}
+
+/// BMPO's settings for `env` (`configs/bmpo/<env>.toml`, from BMPO's `config/*.py`), loaded for
+/// `algo = "bmpo"` on top of the model-based preset.
+pub fn bmpo_preset(env: &str) -> Option<&'static str> {
+    Some(match env {
+        "Hopper-v5" => include_str!("../../../configs/bmpo/Hopper-v5.toml"),
+        "Walker2d-v5" => include_str!("../../../configs/bmpo/Walker2d-v5.toml"),
+        "Ant-v5" => include_str!("../../../configs/bmpo/Ant-v5.toml"),
         _ => return None,
     })
 }
@@ -560,6 +578,31 @@ mod tests {
             ConfigError::Parse(_)
         ));
         assert_eq!("sac".parse::<Algo>(), Ok(Algo::Sac));
+    }
+
+    #[test]
+    fn bmpo_loads_its_own_schedules_where_bmpo_publishes_them() {
+        let c = resolve(None, &["algo=bmpo".into(), "env=Walker2d-v5".into()]).unwrap();
+        assert_eq!(c.model_based.backward_horizon, Some([20, 150, 1, 1]));
+        assert_eq!(c.model_based.beta_schedule, [0.0, 100.0, 0.01, 0.0]);
+        // Not for the other variants, nor where BMPO has no config.
+        let c = resolve(None, &["algo=dembpo".into(), "env=Walker2d-v5".into()]).unwrap();
+        assert_eq!(c.model_based.backward_horizon, None);
+        let c = resolve(
+            None,
+            &["algo=bmpo".into(), "env=InvertedPendulum-v5".into()],
+        )
+        .unwrap();
+        assert_eq!(c.model_based.beta_schedule, [20.0, 30.0, 0.004, 0.003]);
+        let e = resolve(
+            None,
+            &[
+                "algo=bmpo".into(),
+                "model_based.beta_schedule=[0, 1.5, 0.1, 0.1]".into(),
+            ],
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("whole numbers"), "{e}");
     }
 
     #[test]

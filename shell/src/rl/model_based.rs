@@ -20,8 +20,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use dembpo_core::rollout::{RolloutMode, Transition as ModelTransition, calibrate_epsilon};
-use dembpo_core::schedule::{HorizonSchedule, LambdaSchedule};
-use dembpo_core::w2::mean_pairwise_w2_diag;
+use dembpo_core::schedule::{BetaSchedule, HorizonSchedule, LambdaSchedule};
 use rand::{RngCore, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
@@ -155,8 +154,9 @@ pub struct ModelBasedConfig {
     pub epoch_length: u64,
     /// `[e0, e1, h0, h1]` (Hopper `[20, 150, 1, 15]`).
     pub horizon: [u32; 4],
-    /// Backward path length of `bidirectional` (BMPO); `None`: the forward horizon.
-    pub backward_horizon: Option<u32>,
+    /// `bidirectional` (BMPO): the backward paths' schedule `[e0, e1, h0, h1]`
+    /// (`backward_rollout_schedule`); `None`: the forward schedule.
+    pub backward_horizon: Option<[u32; 4]>,
     /// Fraction of each SAC batch from `D_env` (0.05).
     pub real_ratio: f64,
     /// SAC updates per env step, `G` (Hopper 20).
@@ -164,12 +164,15 @@ pub struct ModelBasedConfig {
     pub rollout: RolloutKind,
     pub lambda: Lambda,
     pub bias: BiasEstimate,
-    /// Adaptive-error ε = `epsilon_multiplier` × the `epsilon_quantile` of the one-step
-    /// disagreement on real holdout data (our choice; no published value exists).
+    /// Adaptive-error ε = `epsilon_multiplier` × the `epsilon_quantile` of the accumulated
+    /// disagreement per direction along unbounded H-step paths (our choice; no published value
+    /// exists).
     pub epsilon_quantile: f64,
     pub epsilon_multiplier: f64,
-    /// BMPO's value weighting of backward start states: `β_eff = min(beta, 10/(max V − min V))`.
-    pub beta: f64,
+    /// BMPO's value weighting of the start states, `p ∝ exp(β_eff·V)` with
+    /// `β_eff = min(β(epoch), 10/(max V − min V))`: the schedule `[e0, e1, β0, β1]`
+    /// (`beta_schedule`; BMPO's Hopper config by default).
+    pub beta_schedule: [f64; 4],
     /// Dynamics ensembles: members, elites, hidden widths (Humanoid 4 × 400).
     pub members: usize,
     pub elites: usize,
@@ -200,9 +203,9 @@ impl Default for ModelBasedConfig {
             rollout: RolloutKind::AdaptiveSplit,
             lambda: Lambda(LambdaSchedule::DECAY),
             bias: BiasEstimate::Data,
-            epsilon_quantile: 0.9,
-            epsilon_multiplier: 5.0,
-            beta: 1.0,
+            epsilon_quantile: 0.5,
+            epsilon_multiplier: 1.0,
+            beta_schedule: BetaSchedule::HOPPER.as_array(),
             members: 7,
             elites: 5,
             model_hidden: vec![200; 4],
@@ -225,14 +228,43 @@ impl ModelBasedConfig {
         })
     }
 
-    /// The rollout mode at horizon `h` (with ε for adaptive-error and the models' error growth
-    /// `[forward, backward]` for adaptive-split).
-    pub fn mode(&self, h: u32, epsilon: f32, growth: [f32; 2]) -> RolloutMode {
+    /// `bidirectional`'s backward schedule (the forward one unless set).
+    pub fn backward_schedule(&self) -> Result<HorizonSchedule, ConfigError> {
+        match self.backward_horizon {
+            None => self.horizon_schedule(),
+            Some(b @ [e0, e1, h0, h1]) => HorizonSchedule::new(e0, e1, h0, h1).map_err(|e| {
+                ConfigError::Invalid(format!("model_based.backward_horizon = {b:?}: {e}"))
+            }),
+        }
+    }
+
+    /// BMPO's β schedule.
+    pub fn beta(&self) -> Result<BetaSchedule, ConfigError> {
+        let [e0, e1, b0, b1] = self.beta_schedule;
+        let epoch =
+            |e: f64| (e >= 0.0 && e.fract() == 0.0 && e <= f64::from(u32::MAX)).then_some(e as u32);
+        match (epoch(e0), epoch(e1)) {
+            (Some(a), Some(b)) => BetaSchedule::new(a, b, b0, b1).map_err(|e| {
+                ConfigError::Invalid(format!(
+                    "model_based.beta_schedule = {:?}: {e}",
+                    self.beta_schedule
+                ))
+            }),
+            _ => Err(ConfigError::Invalid(format!(
+                "model_based.beta_schedule = {:?}: the epochs must be whole numbers >= 0",
+                self.beta_schedule
+            ))),
+        }
+    }
+
+    /// The rollout mode at horizon `h` (backward length `hb` for bidirectional, ε for
+    /// adaptive-error and the models' error growth `[forward, backward]` for adaptive-split).
+    pub fn mode(&self, h: u32, hb: u32, epsilon: f32, growth: [f32; 2]) -> RolloutMode {
         match self.rollout {
             RolloutKind::Forward => RolloutMode::Forward { horizon: h },
             RolloutKind::Bidirectional => RolloutMode::Bidirectional {
                 forward: h,
-                backward: self.backward_horizon.unwrap_or(h),
+                backward: hb,
             },
             RolloutKind::AdaptiveLength => RolloutMode::AdaptiveLength { horizon: h },
             RolloutKind::AdaptiveSplit => RolloutMode::AdaptiveSplit { horizon: h, growth },
@@ -247,7 +279,8 @@ impl ModelBasedConfig {
     /// the most transitions one start state can give at the largest horizon (docs/design.md §1.1).
     pub fn pool_capacity(&self) -> Result<usize, ConfigError> {
         let h = self.horizon_schedule()?.max_horizon();
-        self.pool_window(h)
+        let hb = self.backward_schedule()?.max_horizon();
+        self.pool_window(h, hb)
     }
 
     /// The model pool's size at horizon `h` (docs/design.md §1.1: `retain_epochs × epoch_length /
@@ -255,8 +288,8 @@ impl ModelBasedConfig {
     /// mode keeps): MBPO resizes its pool to this whenever the horizon changes, keeping the
     /// newest samples. The memory is allocated once at the longest horizon
     /// ([`Self::pool_capacity`]) and sampling is limited to this window ([`Pool::set_window`]).
-    pub fn pool_window(&self, h: u32) -> Result<usize, ConfigError> {
-        let per_start = u64::from(self.mode(h, 0.0, [1.0; 2]).max_transitions());
+    pub fn pool_window(&self, h: u32, hb: u32) -> Result<usize, ConfigError> {
+        let per_start = u64::from(self.mode(h, hb, 0.0, [1.0; 2]).max_transitions());
         let rounds =
             (self.retain_epochs * self.epoch_length).div_ceil(self.model_train_freq.max(1));
         let cap = rounds
@@ -313,9 +346,8 @@ impl ModelBasedConfig {
                 self.elites, self.members
             ));
         }
-        if self.backward_horizon == Some(0) {
-            return bad("model_based.backward_horizon must be at least 1".into());
-        }
+        self.backward_schedule()?;
+        self.beta()?;
         if !(0.0..=1.0).contains(&self.epsilon_quantile)
             || self.epsilon_multiplier.is_nan()
             || self.epsilon_multiplier < 0.0
@@ -515,6 +547,22 @@ impl PoolDirections {
     }
 }
 
+/// BMPO's start weights `exp(β_eff·(V − max V))`, β_eff = min(β, 10 / (max V − min V)) (0 when
+/// all values are equal): proportional to `exp(β_eff·V)`, shifted so the largest is 1.
+pub fn start_weights(values: &[f64], beta: f64) -> Vec<f64> {
+    let (lo, hi) = values
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+            (l.min(v), h.max(v))
+        });
+    let beta = if hi > lo {
+        beta.min(10.0 / (hi - lo))
+    } else {
+        0.0
+    };
+    values.iter().map(|v| (beta * (v - hi)).exp()).collect()
+}
+
 /// adaptive-split's split over one round's start states.
 #[derive(Clone, Copy)]
 struct SplitSummary {
@@ -591,6 +639,8 @@ pub struct ModelBasedLearner {
     backward: Option<DynamicsModel>,
     reverse: Option<ReversePolicy>,
     horizon: HorizonSchedule,
+    backward_horizon: HorizonSchedule,
+    beta: BetaSchedule,
     pool_capacity: usize,
     policy_rng: Xoshiro256PlusPlus,
     replay_rng: Xoshiro256PlusPlus,
@@ -627,6 +677,8 @@ impl ModelBasedLearner {
         cfg.validate()?;
         cfg.check_pool_fits(spec)?;
         let horizon = cfg.horizon_schedule()?;
+        let backward_horizon = cfg.backward_schedule()?;
+        let beta = cfg.beta()?;
         let pool_capacity = cfg.pool_capacity()?;
         let dims = TransitionDims {
             obs: spec.obs_dim,
@@ -667,6 +719,7 @@ impl ModelBasedLearner {
             .map_err(model_error)?;
             let r_cfg = ReversePolicyConfig {
                 hidden: cfg.reverse_hidden.clone(),
+                skip: usize::try_from(init_steps).unwrap_or(usize::MAX),
                 ..ReversePolicyConfig::default()
             };
             let r = ReversePolicy::new(r_cfg, spec.obs_dim, spec.act_dim, gemm, &mut init_rng)?;
@@ -688,6 +741,8 @@ impl ModelBasedLearner {
             backward,
             reverse,
             horizon,
+            backward_horizon,
+            beta,
             pool_capacity,
             policy_rng: rng_stream(seed, Stream::Policy),
             replay_rng: rng_stream(seed, Stream::Replay),
@@ -732,24 +787,21 @@ impl ModelBasedLearner {
         out
     }
 
-    /// BMPO's backward start states: candidates drawn uniformly from `D_env`, re-drawn with
-    /// probability ∝ exp(β·V(s)), V the mean of the two critics at the deterministic action π(s),
-    /// β capped at 10 / (max V − min V).
-    fn value_weighted_starts(&mut self, candidates: &[f32]) -> Result<Vec<f32>, TrainError> {
+    /// BMPO's start states (`_get_start_obs`): candidates drawn uniformly from `D_env`, re-drawn
+    /// with replacement with probability ∝ exp(β_eff·V(s)), β_eff = min(β, 10 / (max V − min V))
+    /// (BMPO's "prevent NAN" cap); β = 0 keeps the candidates.
+    fn value_weighted_starts(
+        &mut self,
+        candidates: &[f32],
+        beta: f64,
+    ) -> Result<Vec<f32>, TrainError> {
+        if beta == 0.0 {
+            return Ok(candidates.to_vec());
+        }
         let o = self.spec.obs_dim;
         let n = candidates.len() / o;
         let values = self.state_values(candidates)?;
-        let (lo, hi) = values
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
-                (l.min(v), h.max(v))
-            });
-        let beta = if hi > lo {
-            self.cfg.beta.min(10.0 / (hi - lo))
-        } else {
-            0.0
-        };
-        let weights: Vec<f64> = values.iter().map(|v| (beta * (v - hi)).exp()).collect();
+        let weights = start_weights(&values, beta);
         let mut cdf = Vec::with_capacity(n);
         let mut acc = 0.0;
         for w in &weights {
@@ -765,32 +817,47 @@ impl ModelBasedLearner {
         Ok(out)
     }
 
-    /// V(s) = mean of the twin critics at (s, tanh μ(s)), for rows of `states`.
+    /// BMPO's value estimate (`self._value + self._target_value`): the mean of the twin critics
+    /// at (s, a₁) plus the mean of the twin target critics at (s, a₂), a₁ and a₂ two independent
+    /// samples of π(s), for rows of `states`.
     fn state_values(&mut self, states: &[f32]) -> Result<Vec<f64>, TrainError> {
         let (o, a) = (self.spec.obs_dim, self.spec.act_dim);
         let n = states.len() / o;
-        let mut values = Vec::with_capacity(n);
+        let mut values = vec![0.0f64; n];
         let mut act = vec![0.0f32; POLICY_CHUNK * a];
         let mut sa = vec![0.0f32; POLICY_CHUNK * (o + a)];
-        let critic = self.sac.critic();
-        let mut ws = critic.predict_workspace(POLICY_CHUNK);
+        let mut ws = self.sac.critic().predict_workspace(POLICY_CHUNK);
         let mut q = vec![0.0f32; 2 * POLICY_CHUNK];
-        for start in (0..n).step_by(POLICY_CHUNK) {
-            let rows = POLICY_CHUNK.min(n - start);
-            let s = &states[start * o..(start + rows) * o];
-            self.sac.act_with_workspace(
-                s,
-                ActMode::Deterministic,
-                &mut self.policy_rng,
-                &mut self.policy_ws,
-                &mut act[..rows * a],
-            )?;
-            for r in 0..rows {
-                sa[r * (o + a)..r * (o + a) + o].copy_from_slice(&s[r * o..(r + 1) * o]);
-                sa[r * (o + a) + o..(r + 1) * (o + a)].copy_from_slice(&act[r * a..(r + 1) * a]);
+        for target in [false, true] {
+            for start in (0..n).step_by(POLICY_CHUNK) {
+                let rows = POLICY_CHUNK.min(n - start);
+                let s = &states[start * o..(start + rows) * o];
+                self.sac.act_with_workspace(
+                    s,
+                    ActMode::Stochastic,
+                    &mut self.model_rng,
+                    &mut self.policy_ws,
+                    &mut act[..rows * a],
+                )?;
+                for r in 0..rows {
+                    sa[r * (o + a)..r * (o + a) + o].copy_from_slice(&s[r * o..(r + 1) * o]);
+                    sa[r * (o + a) + o..(r + 1) * (o + a)]
+                        .copy_from_slice(&act[r * a..(r + 1) * a]);
+                }
+                let critic = if target {
+                    self.sac.critic_target()
+                } else {
+                    self.sac.critic()
+                };
+                critic.predict_with_workspace(
+                    &sa[..rows * (o + a)],
+                    &mut ws,
+                    &mut q[..2 * rows],
+                )?;
+                for r in 0..rows {
+                    values[start + r] += 0.5 * (f64::from(q[r]) + f64::from(q[rows + r]));
+                }
             }
-            critic.predict_with_workspace(&sa[..rows * (o + a)], &mut ws, &mut q[..2 * rows])?;
-            values.extend((0..rows).map(|r| 0.5 * (f64::from(q[r]) + f64::from(q[rows + r]))));
         }
         Ok(values)
     }
@@ -854,45 +921,57 @@ impl ModelBasedLearner {
         Ok(out)
     }
 
-    /// ε for adaptive-error: the configured quantile of the forward elites' one-step
-    /// disagreement (mean pairwise W2) on up to 2048 real transitions, times the multiplier.
-    fn calibrate_epsilon(&mut self, real: &Pool) -> Result<f32, TrainError> {
-        let (o, a) = (self.spec.obs_dim, self.spec.act_dim);
+    /// ε for adaptive-error, calibrated on what ε bounds: the accumulated disagreement of each
+    /// direction along whole H-step adaptive-error paths run without a bound (ε = ∞) from up to
+    /// 2048 real start states; ε is its `epsilon_quantile` × `epsilon_multiplier` (defaults 0.5
+    /// and 1: about half the directions would close before the budget runs out).
+    fn calibrate_epsilon(&mut self, real: &Pool, h: u32) -> Result<f32, TrainError> {
         let n = real.len().min(2048);
-        let mut x = Vec::with_capacity(n * (o + a));
+        // A child stream, so the calibration's draws never shift the rollouts'.
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(self.model_rng.next_u64());
+        let mut starts = Vec::with_capacity(n * self.spec.obs_dim);
         for _ in 0..n {
-            let t = real.get(dembpo_core::random::uniform_index(
-                &mut self.model_rng,
-                real.len(),
-            ));
-            x.extend_from_slice(t.obs);
-            x.extend_from_slice(t.action);
+            let i = dembpo_core::random::uniform_index(&mut rng, real.len());
+            starts.extend_from_slice(real.get(i).obs);
         }
-        let model = &self.forward;
-        let (e, d) = (model.config().members, model.targets());
-        let (mut mean, mut logvar) = (vec![0.0; e * n * d], vec![0.0; e * n * d]);
-        model
-            .predict_all_members_into(&x, &mut mean, &mut logvar)
-            .map_err(model_error)?;
-        let elites = model.elites();
-        let (mut em, mut es) = (
-            vec![0.0f32; elites.len() * d],
-            vec![0.0f32; elites.len() * d],
-        );
-        let mut samples = Vec::with_capacity(n);
-        for i in 0..n {
-            for (j, &m) in elites.iter().enumerate() {
-                let base = (m * n + i) * d;
-                em[j * d..(j + 1) * d].copy_from_slice(&mean[base..base + d]);
-                for k in 0..d {
-                    es[j * d + k] = dembpo_core::gaussian::std_from_logvar(logvar[base + k]);
-                }
-            }
-            samples.push(
-                mean_pairwise_w2_diag(&em, &es, d)
-                    .map_err(|e| TrainError::Model(format!("disagreement: {e}")))?,
-            );
-        }
+        let mut policy = SacPolicy {
+            sac: &self.sac,
+            ws: &mut self.policy_ws,
+        };
+        let mut model = GemmRolloutModel {
+            forward: &self.forward,
+            backward: self.backward.as_ref(),
+            policy: &mut policy,
+            reverse_policy: self.reverse.as_mut().map(|r| r as &mut dyn BatchPolicy),
+            scratch: &mut self.scratch,
+        };
+        let mut buffers = RoundBuffers::default();
+        let unbounded = RolloutMode::AdaptiveError {
+            horizon: h,
+            epsilon: f32::INFINITY,
+        };
+        rollout_round(
+            unbounded,
+            &mut model,
+            self.termination,
+            &starts,
+            &starts,
+            &mut rng,
+            &mut buffers,
+            &mut |_: &ModelTransition<'_>| {},
+        )
+        .map_err(|e| TrainError::Model(format!("ε calibration rollout: {e}")))?;
+        self.scratch.take_clipped();
+        let mut samples: Vec<f32> = buffers
+            .paths()
+            .iter()
+            .flat_map(|p| {
+                Direction::BOTH
+                    .into_iter()
+                    .filter(|&d| p.kept(d) > 0)
+                    .map(|d| p.accumulated_error(d))
+            })
+            .collect();
         calibrate_epsilon(
             &mut samples,
             self.cfg.epsilon_quantile as f32,
@@ -977,7 +1056,7 @@ impl ModelBasedLearner {
             .horizon
             .horizon(u32::try_from(epoch).unwrap_or(u32::MAX));
         let epsilon = if self.cfg.rollout == RolloutKind::AdaptiveError {
-            self.calibrate_epsilon(replay.real())?
+            self.calibrate_epsilon(replay.real(), h)?
         } else {
             0.0
         };
@@ -999,30 +1078,27 @@ impl ModelBasedLearner {
             None => None,
         };
         let growth = [fwd_growth.rate, bwd_growth.as_ref().map_or(1.0, |g| g.rate)];
-        let mode = self.cfg.mode(h, epsilon, growth);
+        let epoch32 = u32::try_from(epoch).unwrap_or(u32::MAX);
+        let hb = self.backward_horizon.horizon(epoch32);
+        let mode = self.cfg.mode(h, hb, epsilon, growth);
         let n = self.cfg.rollout_batch;
         // NOTE: the pool is as large as this horizon needs (MBPO's reallocation): older
         // imagined transitions beyond it are no longer drawn. The adaptive modes keep a
         // varying number per start state, so their window is set after the rollouts from the
         // transitions the last rounds actually kept.
-        let mut window = self.cfg.pool_window(h)?;
+        let mut window = self.cfg.pool_window(h, hb)?;
         if !self.cfg.rollout.is_adaptive() {
             replay.model_mut().set_window(window);
         }
-        let starts = self.uniform_starts(replay.real(), n);
-        let backward_starts = match self.cfg.rollout {
-            RolloutKind::Bidirectional => {
-                let candidates = self.uniform_starts(replay.real(), n);
-                self.value_weighted_starts(&candidates)?
-            }
-            _ => Vec::new(),
-        };
+        // NOTE: BMPO draws one value-weighted start set and runs both directions from it.
+        let mut starts = self.uniform_starts(replay.real(), n);
+        if self.cfg.rollout == RolloutKind::Bidirectional {
+            let beta = self.beta.beta(epoch32);
+            starts = self.value_weighted_starts(&starts, beta)?;
+        }
         let start_backward: &[f32] = match self.cfg.rollout {
             RolloutKind::Forward => &[],
-            RolloutKind::Bidirectional => &backward_starts,
-            RolloutKind::AdaptiveLength
-            | RolloutKind::AdaptiveSplit
-            | RolloutKind::AdaptiveError => &starts,
+            _ => &starts,
         };
         let mut counts = [0usize; 2];
         let model_pool = replay.model_mut();
@@ -1440,14 +1516,31 @@ mod tests {
         };
         assert_eq!(cfg.pool_capacity().unwrap(), 6_000_000);
         // at horizon 1 (Hopper's first 20 epochs) MBPO's pool holds 4 rounds of 100 000
-        assert_eq!(cfg.pool_window(1).unwrap(), 400_000);
-        assert_eq!(cfg.pool_window(15).unwrap(), 6_000_000);
+        assert_eq!(cfg.pool_window(1, 1).unwrap(), 400_000);
+        assert_eq!(cfg.pool_window(15, 15).unwrap(), 6_000_000);
         let bi = ModelBasedConfig {
             rollout: RolloutKind::Bidirectional,
-            backward_horizon: Some(5),
+            backward_horizon: Some([0, 1, 5, 5]),
             ..cfg.clone()
         };
         assert_eq!(bi.pool_capacity().unwrap(), 4 * 100_000 * 20);
+    }
+
+    #[test]
+    fn bmpo_start_weights_follow_its_capped_beta() {
+        // V = [0, 1, 3]: β = 0.5 is under the cap 10 / 3 → weights e^{0.5·(V − 3)}.
+        let w = start_weights(&[0.0, 1.0, 3.0], 0.5);
+        let want = [(-1.5f64).exp(), (-1.0f64).exp(), 1.0];
+        for (a, b) in w.iter().zip(want) {
+            assert!((a - b).abs() < 1e-12, "{w:?}");
+        }
+        // V spanning 1000: the cap 10 / 1000 binds → the best state weighs e^{10} the worst.
+        let w = start_weights(&[0.0, 500.0, 1000.0], 1.0);
+        assert!((w[0] - (-10.0f64).exp()).abs() < 1e-15 && (w[1] - (-5.0f64).exp()).abs() < 1e-12);
+        // BMPO's Hopper β (0.004) on the same values spans e^{4}: the cap does not bind.
+        let w = start_weights(&[0.0, 500.0, 1000.0], 0.004);
+        assert!((w[0] - (-4.0f64).exp()).abs() < 1e-12, "{w:?}");
+        assert_eq!(start_weights(&[2.0, 2.0], 0.004), vec![1.0, 1.0]);
     }
 
     #[test]
