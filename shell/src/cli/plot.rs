@@ -34,7 +34,7 @@ pub struct PlotArgs {
 }
 
 /// Groups of `model.csv` columns drawn together, with their file name and axis label.
-const MODEL_FIGURES: [(&str, &str, &[&str]); 3] = [
+const MODEL_FIGURES: [(&str, &str, &[&str]); 8] = [
     ("model-lambda.png", "λ(t)", &["model/lambda"]),
     (
         "model-w2.png",
@@ -52,6 +52,45 @@ const MODEL_FIGURES: [(&str, &str, &[&str]); 3] = [
         &[
             "rollout/backward_fraction",
             "rollout/pool_backward_fraction",
+        ],
+    ),
+    (
+        "model-kept.png",
+        "imagined transitions kept",
+        &["rollout/kept"],
+    ),
+    (
+        "model-split.png",
+        "steps per start state",
+        &[
+            "rollout/split_forward_mean",
+            "rollout/split_backward_mean",
+            "rollout/forward_mean_length",
+            "rollout/backward_mean_length",
+        ],
+    ),
+    (
+        "model-growth.png",
+        "open-loop error growth per step",
+        &["model/forward_growth", "model/backward_growth"],
+    ),
+    (
+        "model-open-loop-error.png",
+        "open-loop error (standardised RMS)",
+        &[
+            "model/forward_error_1",
+            "model/forward_error_h",
+            "model/backward_error_1",
+            "model/backward_error_h",
+        ],
+    ),
+    (
+        "model-stage2-holdout.png",
+        "elite holdout MSE (standardised)",
+        &[
+            "model/holdout_mse",
+            "model/stage2_holdout_mse_before",
+            "model/stage2_holdout_mse",
         ],
     ),
 ];
@@ -93,6 +132,8 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
                 let series: Vec<(String, Vec<f64>)> = cols
                     .iter()
                     .filter_map(|c| t.column(c).map(|v| (c.to_string(), v)))
+                    // A column the variant never fills (e.g. the split of a forward rollout).
+                    .filter(|(_, v)| v.iter().any(|y| y.is_finite()))
                     .collect();
                 if series.is_empty() {
                     continue;

@@ -1544,6 +1544,30 @@ mod tests {
     }
 
     #[test]
+    fn the_adaptive_window_is_what_the_retained_rounds_kept() {
+        // Hopper: 1 retained epoch of 1000 steps, a round every 250 steps → 4 rounds.
+        let cfg = ModelBasedConfig::default();
+        let mut w = KeptWindow::default();
+        assert_eq!(w.push(490_000, &cfg), 490_000);
+        assert_eq!(w.push(500_000, &cfg), 990_000);
+        assert_eq!(w.push(480_000, &cfg), 1_470_000);
+        assert_eq!(w.push(495_000, &cfg), 1_965_000);
+        // The fifth round pushes the first out.
+        assert_eq!(w.push(100_000, &cfg), 1_575_000);
+        // MBPO's fixed window at H = 5 would hold 4 × 100 000 × 5 = 2 000 000 whatever was kept.
+        assert_eq!(cfg.pool_window(5, 5).unwrap(), 2_000_000);
+        let longer = ModelBasedConfig {
+            retain_epochs: 2,
+            ..cfg
+        };
+        let mut w = KeptWindow::default();
+        for _ in 0..8 {
+            w.push(10, &longer);
+        }
+        assert_eq!(w.push(10, &longer), 80);
+    }
+
+    #[test]
     fn pool_directions_evict_oldest_first() {
         let mut p = PoolDirections::default();
         p.push(6, false, 10);
