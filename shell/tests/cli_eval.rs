@@ -82,7 +82,16 @@ fn train_export_and_evaluate_through_the_core() {
     }
     // Same episodes (seeds) as the loop's last evaluation, through the core's inference instead
     // of the shell's: the same return.
-    let o = dembpo(&["eval", "--run", run.to_str().unwrap(), "--episodes", "3"]);
+    // ⚠ The loop seeds its evaluation episodes from the run's seed (2); `eval` defaults to 0.
+    let o = dembpo(&[
+        "eval",
+        "--run",
+        run.to_str().unwrap(),
+        "--episodes",
+        "3",
+        "--seed",
+        "2",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (core, shell) = (eval_return(&o), last_eval(&run));
     assert!(
@@ -109,6 +118,8 @@ fn train_export_and_evaluate_through_the_core() {
         "InvertedPendulum-v5",
         "--episodes",
         "3",
+        "--seed",
+        "2",
     ]);
     assert!(o.status.success());
     assert_eq!(eval_return(&o), core);
