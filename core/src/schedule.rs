@@ -207,12 +207,13 @@ impl HorizonSchedule {
         if epoch <= self.e0 {
             return self.h0;
         }
-        let dx = if self.e1 == self.e0 {
-            1.0
-        } else {
-            (f64::from(epoch - self.e0) / f64::from(self.e1 - self.e0)).min(1.0)
-        };
-        let y = dx * (f64::from(self.h1) - f64::from(self.h0)) + f64::from(self.h0);
+        let y = in_epoch(
+            self.e0,
+            self.e1,
+            f64::from(self.h0),
+            f64::from(self.h1),
+            epoch,
+        );
         // y ≥ min(h0, h1) ≥ 1 > 0, so truncation is the floor; `as` saturates.
         y as u32
     }
@@ -272,13 +273,19 @@ impl BetaSchedule {
         if epoch <= self.e0 {
             return self.b0;
         }
-        let dx = if self.e1 == self.e0 {
-            1.0
-        } else {
-            (f64::from(epoch - self.e0) / f64::from(self.e1 - self.e0)).min(1.0)
-        };
-        dx * (self.b1 - self.b0) + self.b0
+        in_epoch(self.e0, self.e1, self.b0, self.b1, epoch)
     }
+}
+
+/// MBPO's and BMPO's schedule rule past epoch `e0 < epoch`: linear from `v0` at `e0` to `v1` at
+/// `e1`, `v1` after (a step at `e0` when `e0 = e1`).
+fn in_epoch(e0: u32, e1: u32, v0: f64, v1: f64, epoch: u32) -> f64 {
+    let dx = if e1 == e0 {
+        1.0
+    } else {
+        (f64::from(epoch - e0) / f64::from(e1 - e0)).min(1.0)
+    };
+    dx * (v1 - v0) + v0
 }
 
 #[cfg(test)]

@@ -643,15 +643,7 @@ fn epsilon_calibrated_on_unbounded_paths_binds() {
         n * h as usize,
         "without a bound every path keeps H"
     );
-    let mut acc: Vec<f32> = paths
-        .iter()
-        .flat_map(|p| {
-            Direction::BOTH
-                .into_iter()
-                .filter(|&d| p.kept(d) > 0)
-                .map(|d| p.accumulated_error(d))
-        })
-        .collect();
+    let mut acc: Vec<f32> = paths.iter().flat_map(PathState::kept_errors).collect();
     let eps = dembpo_core::rollout::calibrate_epsilon(&mut acc, 0.5, 1.0).unwrap();
     let bounded = RolloutMode::AdaptiveError {
         horizon: h,

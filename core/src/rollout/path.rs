@@ -134,6 +134,15 @@ impl PathState {
         self.acc[dir.index()]
     }
 
+    /// The accumulated error of each direction that kept at least one step (adaptive-error's
+    /// ε is calibrated on these).
+    pub fn kept_errors(&self) -> impl Iterator<Item = f32> + '_ {
+        Direction::BOTH
+            .into_iter()
+            .filter(|&d| self.kept(d) > 0)
+            .map(|d| self.accumulated_error(d))
+    }
+
     /// adaptive-split: the steps the split gave `dir` (0 before the split, and for other modes).
     pub fn split(&self, dir: Direction) -> u32 {
         self.split[dir.index()]

@@ -13,7 +13,7 @@
 //! training target covers). The growth is `exp` of the least-squares slope of `ln E(j)` over
 //! `j = 1..=len`, clamped to `[1, MAX_GROWTH]` (errors compound: a fitted decrease is noise).
 
-use super::dataset::Direction;
+use super::dataset::{Direction, Transitions};
 use super::dynamics::{DynamicsError, DynamicsModel};
 
 /// The largest growth per step the measurement reports.
@@ -22,15 +22,12 @@ pub const MAX_GROWTH: f32 = 10.0;
 /// Segments measured per model and round (the first holdout rows that start one).
 pub const MAX_SEGMENTS: usize = 1024;
 
-/// Real transitions as stored in `D_env`, row-major.
+/// Real transitions as stored in `D_env` (the columns stage 1 trains on) with their terminal
+/// flags, which tell where an episode ends.
 #[derive(Clone, Copy, Debug)]
 pub struct RealRows<'a> {
-    pub obs: &'a [f32],
-    pub actions: &'a [f32],
-    pub next_obs: &'a [f32],
+    pub data: Transitions<'a>,
     pub terminated: &'a [f32],
-    pub obs_dim: usize,
-    pub act_dim: usize,
 }
 
 impl RealRows<'_> {
@@ -39,15 +36,18 @@ impl RealRows<'_> {
     }
 
     fn obs(&self, i: usize) -> &[f32] {
-        &self.obs[i * self.obs_dim..(i + 1) * self.obs_dim]
+        let s = self.data.obs_dim;
+        &self.data.obs[i * s..(i + 1) * s]
     }
 
     fn next_obs(&self, i: usize) -> &[f32] {
-        &self.next_obs[i * self.obs_dim..(i + 1) * self.obs_dim]
+        let s = self.data.obs_dim;
+        &self.data.next_obs[i * s..(i + 1) * s]
     }
 
     fn action(&self, i: usize) -> &[f32] {
-        &self.actions[i * self.act_dim..(i + 1) * self.act_dim]
+        let a = self.data.act_dim;
+        &self.data.actions[i * a..(i + 1) * a]
     }
 
     /// Whether row `i + 1` continues row `i` in the same episode (bit-equal states).
@@ -89,7 +89,7 @@ pub fn measure_growth(
     len: usize,
 ) -> Result<Growth, DynamicsError> {
     let dir = model.config().direction;
-    let (s, a) = (rows.obs_dim, rows.act_dim);
+    let (s, a) = (rows.data.obs_dim, rows.data.act_dim);
     let firsts: Vec<usize> = holdout
         .iter()
         .map(|&h| h as usize)
@@ -218,12 +218,15 @@ mod tests {
         let obs = [0.0, 1.0, 2.0, 10.0];
         let next = [1.0, 2.0, 3.0, 11.0];
         let rows = RealRows {
-            obs: &obs,
-            actions: &[0.0; 4],
-            next_obs: &next,
+            data: Transitions {
+                obs: &obs,
+                actions: &[0.0; 4],
+                rewards: &[0.0; 4],
+                next_obs: &next,
+                obs_dim: 1,
+                act_dim: 1,
+            },
             terminated: &[0.0, 0.0, 1.0, 0.0],
-            obs_dim: 1,
-            act_dim: 1,
         };
         assert!(rows.is_segment(0, 3));
         assert!(

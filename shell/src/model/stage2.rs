@@ -256,23 +256,26 @@ pub fn stage2_update<R: Rng>(
     let mut real_hold_step = real_hold_all.clone();
     real_hold_step.shuffle(rng);
     real_hold_step.truncate(cfg.holdout_rows.max(1));
-    let real_rows = |idx: &[usize]| -> Result<Rows, Stage2Error> {
+    // Also each stage-1 member's MSE on the rows, from the same prediction.
+    let real_rows = |idx: &[usize]| -> Result<(Rows, Vec<f64>), Stage2Error> {
         let x = model.standardize_inputs(&gather(&xr, idx, d_in))?;
         let y = model.standardize_targets(&gather(&yr, idx, d))?;
         let n = idx.len();
         let (mut mean, mut logvar) = (vec![0.0; e * n * d], vec![0.0; e * n * d]);
         model.predict_standardized_into(&x, &mut mean, &mut logvar)?;
-        let ref_mean = (0..e).flat_map(|_| y.iter().copied()).collect();
-        Ok(Rows {
+        let ref_mean: Vec<f32> = (0..e).flat_map(|_| y.iter().copied()).collect();
+        let mse = member_mse(&mean, &ref_mean, e);
+        let rows = Rows {
             x,
             ref_mean,
             ref_logvar: logvar,
             n,
-        })
+        };
+        Ok((rows, mse))
     };
-    let real_train = real_rows(&real_train)?;
-    let real_hold = real_rows(&real_hold_step)?;
-    let real_hold_all = real_rows(&real_hold_all)?;
+    let (real_train, _) = real_rows(&real_train)?;
+    let (real_hold, _) = real_rows(&real_hold_step)?;
+    let (real_hold_all, stage1_mse) = real_rows(&real_hold_all)?;
 
     // Shift rows: M1's Gaussians, converted into M2's standardised target units.
     let (shift_train, shift_hold) = split(n_shift, cfg, rng);
@@ -359,8 +362,7 @@ pub fn stage2_update<R: Rng>(
     };
     let stage1_elites = model.elites().to_vec();
     let stage1_params = model.params().clone();
-    let before_all =
-        super::dynamics::elite_mean(&stage1_elites, &holdout_member_mse(model, &real_hold_all)?);
+    let before_all = super::dynamics::elite_mean(&stage1_elites, &stage1_mse);
     let (bias_before, shift_before, mse_before) = holdout(model, &mut ws, &mut scratch)?;
     let guard_limit = mse_before * (1.0 + cfg.guard_tolerance);
     let objective = |b: f64, s: f64| lambda * b + (1.0 - lambda) * s;
@@ -452,7 +454,7 @@ pub fn stage2_update<R: Rng>(
             .ensemble_mut()
             .params_mut()
             .copy_values_from(&stage1_params)?;
-        holdout_mse = holdout_member_mse(model, &real_hold_all)?;
+        holdout_mse = stage1_mse;
         elites = stage1_elites;
         best_step = 0;
     }

@@ -19,7 +19,9 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::Instant;
 
-use dembpo_core::rollout::{RolloutMode, Transition as ModelTransition, calibrate_epsilon};
+use dembpo_core::rollout::{
+    RolloutError, RolloutMode, RolloutStats, Transition as ModelTransition, calibrate_epsilon,
+};
 use dembpo_core::schedule::{BetaSchedule, HorizonSchedule, LambdaSchedule};
 use rand::{RngCore, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -35,7 +37,7 @@ use crate::env::{EnvSpec, Termination};
 use crate::model::growth::{RealRows, measure_growth};
 use crate::model::reverse_policy::{ReversePolicy, ReversePolicyConfig};
 use crate::model::rollout::{
-    BatchPolicy, GemmRolloutModel, RolloutScratch, RoundBuffers, rollout_round,
+    BatchPolicy, GemmRolloutModel, RolloutModelError, RolloutScratch, RoundBuffers, rollout_round,
 };
 use crate::model::stage2::{BiasEstimate, Stage2Config, Stage2Report, stage2_update};
 use crate::model::{Direction, DynamicsConfig, DynamicsModel, TrainReport, Transitions};
@@ -288,11 +290,16 @@ impl ModelBasedConfig {
     /// mode keeps): MBPO resizes its pool to this whenever the horizon changes, keeping the
     /// newest samples. The memory is allocated once at the longest horizon
     /// ([`Self::pool_capacity`]) and sampling is limited to this window ([`Pool::set_window`]).
+    /// Rounds of rollouts `D_model` retains: `retain_epochs × epoch_length / model_train_freq`,
+    /// rounded up.
+    pub fn retained_rounds(&self) -> u64 {
+        (self.retain_epochs * self.epoch_length).div_ceil(self.model_train_freq.max(1))
+    }
+
     pub fn pool_window(&self, h: u32, hb: u32) -> Result<usize, ConfigError> {
         let per_start = u64::from(self.mode(h, hb, 0.0, [1.0; 2]).max_transitions());
-        let rounds =
-            (self.retain_epochs * self.epoch_length).div_ceil(self.model_train_freq.max(1));
-        let cap = rounds
+        let cap = self
+            .retained_rounds()
             .saturating_mul(self.rollout_batch as u64)
             .saturating_mul(per_start);
         usize::try_from(cap).map_err(|_| {
@@ -606,11 +613,9 @@ struct KeptWindow {
 
 impl KeptWindow {
     /// Records this round's kept transitions; returns the window: what the last
-    /// `retain_epochs × epoch_length / model_train_freq` rounds kept.
+    /// [`ModelBasedConfig::retained_rounds`] rounds kept.
     fn push(&mut self, kept: u64, cfg: &ModelBasedConfig) -> usize {
-        let keep = (cfg.retain_epochs * cfg.epoch_length)
-            .div_ceil(cfg.model_train_freq.max(1))
-            .max(1) as usize;
+        let keep = usize::try_from(cfg.retained_rounds().max(1)).unwrap_or(usize::MAX);
         self.rounds.push_back(kept);
         while self.rounds.len() > keep {
             self.rounds.pop_front();
@@ -921,6 +926,44 @@ impl ModelBasedLearner {
         Ok(out)
     }
 
+    /// One rollout round through the core's rule with the SAC policy, the ensembles and the
+    /// reverse policy. `own` gives the RNG and buffers to use; `None`: the rollout stream and the
+    /// round buffers kept between rounds.
+    fn run_rollouts(
+        &mut self,
+        mode: RolloutMode,
+        start_forward: &[f32],
+        start_backward: &[f32],
+        own: Option<(&mut Xoshiro256PlusPlus, &mut RoundBuffers)>,
+        sink: &mut dyn FnMut(&ModelTransition<'_>),
+    ) -> Result<RolloutStats, RolloutError<RolloutModelError>> {
+        let (rng, buffers) = match own {
+            Some((rng, buffers)) => (rng, buffers),
+            None => (&mut self.rollout_rng, &mut self.round_buffers),
+        };
+        let mut policy = SacPolicy {
+            sac: &self.sac,
+            ws: &mut self.policy_ws,
+        };
+        let mut model = GemmRolloutModel {
+            forward: &self.forward,
+            backward: self.backward.as_ref(),
+            policy: &mut policy,
+            reverse_policy: self.reverse.as_mut().map(|r| r as &mut dyn BatchPolicy),
+            scratch: &mut self.scratch,
+        };
+        rollout_round(
+            mode,
+            &mut model,
+            self.termination,
+            start_forward,
+            start_backward,
+            rng,
+            buffers,
+            sink,
+        )
+    }
+
     /// ε for adaptive-error, calibrated on what ε bounds: the accumulated disagreement of each
     /// direction along whole H-step adaptive-error paths run without a bound (ε = ∞) from up to
     /// 2048 real start states; ε is its `epsilon_quantile` × `epsilon_multiplier` (defaults 0.5
@@ -934,43 +977,25 @@ impl ModelBasedLearner {
             let i = dembpo_core::random::uniform_index(&mut rng, real.len());
             starts.extend_from_slice(real.get(i).obs);
         }
-        let mut policy = SacPolicy {
-            sac: &self.sac,
-            ws: &mut self.policy_ws,
-        };
-        let mut model = GemmRolloutModel {
-            forward: &self.forward,
-            backward: self.backward.as_ref(),
-            policy: &mut policy,
-            reverse_policy: self.reverse.as_mut().map(|r| r as &mut dyn BatchPolicy),
-            scratch: &mut self.scratch,
-        };
         let mut buffers = RoundBuffers::default();
         let unbounded = RolloutMode::AdaptiveError {
             horizon: h,
             epsilon: f32::INFINITY,
         };
-        rollout_round(
+        self.run_rollouts(
             unbounded,
-            &mut model,
-            self.termination,
             &starts,
             &starts,
-            &mut rng,
-            &mut buffers,
+            Some((&mut rng, &mut buffers)),
             &mut |_: &ModelTransition<'_>| {},
         )
         .map_err(|e| TrainError::Model(format!("ε calibration rollout: {e}")))?;
+        // The calibration's clipped predictions are not the round's.
         self.scratch.take_clipped();
         let mut samples: Vec<f32> = buffers
             .paths()
             .iter()
-            .flat_map(|p| {
-                Direction::BOTH
-                    .into_iter()
-                    .filter(|&d| p.kept(d) > 0)
-                    .map(|d| p.accumulated_error(d))
-            })
+            .flat_map(dembpo_core::rollout::PathState::kept_errors)
             .collect();
         calibrate_epsilon(
             &mut samples,
@@ -1062,14 +1087,9 @@ impl ModelBasedLearner {
         };
         // Each model's open-loop error growth over H steps on segments anchored at its stage-1
         // holdout rows (deterministic: no random draws), which adaptive-split splits by.
-        let real = replay.real();
         let rows = RealRows {
-            obs: real.observations(),
-            actions: real.actions(),
-            next_obs: real.next_observations(),
-            terminated: real.terminated(),
-            obs_dim: self.spec.obs_dim,
-            act_dim: self.spec.act_dim,
+            data,
+            terminated: replay.real().terminated(),
         };
         let growth_of = |m: &DynamicsModel| measure_growth(m, &rows, m.holdout_rows(), h as usize);
         let fwd_growth = growth_of(&self.forward).map_err(model_error)?;
@@ -1115,40 +1135,21 @@ impl ModelBasedLearner {
                 push_error.get_or_insert(e);
             }
         };
-        let mut policy = SacPolicy {
-            sac: &self.sac,
-            ws: &mut self.policy_ws,
-        };
-        let mut model = GemmRolloutModel {
-            forward: &self.forward,
-            backward: self.backward.as_ref(),
-            policy: &mut policy,
-            reverse_policy: self.reverse.as_mut().map(|r| r as &mut dyn BatchPolicy),
-            scratch: &mut self.scratch,
-        };
-        let stats = rollout_round(
-            mode,
-            &mut model,
-            self.termination,
-            &starts,
-            start_backward,
-            &mut self.rollout_rng,
-            &mut self.round_buffers,
-            &mut sink,
-        )
-        .map_err(|e| match e {
-            dembpo_core::rollout::RolloutError::Model(
-                crate::model::rollout::RolloutModelError::NonFinite {
-                    direction,
-                    what,
-                    index,
-                },
-            ) => TrainError::non_finite(format!(
-                "a rollout prediction of the {} dynamics model ({what} element {index})",
-                format!("{direction:?}").to_lowercase()
-            )),
-            e => TrainError::Model(format!("rollout: {e}")),
-        })?;
+        let stats = self
+            .run_rollouts(mode, &starts, start_backward, None, &mut sink)
+            .map_err(|e| match e {
+                dembpo_core::rollout::RolloutError::Model(
+                    crate::model::rollout::RolloutModelError::NonFinite {
+                        direction,
+                        what,
+                        index,
+                    },
+                ) => TrainError::non_finite(format!(
+                    "a rollout prediction of the {} dynamics model ({what} element {index})",
+                    format!("{direction:?}").to_lowercase()
+                )),
+                e => TrainError::Model(format!("rollout: {e}")),
+            })?;
         if let Some(e) = push_error {
             return Err(e.into());
         }
