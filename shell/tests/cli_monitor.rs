@@ -10,12 +10,11 @@
 
 mod common;
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{dembpo_bin, tmp};
+use common::{assert_same_outputs, dembpo_bin, tmp};
 
 /// SAC, small networks, checkpoints every 250 steps.
 const SAC: &[&str] = &[
@@ -102,40 +101,6 @@ fn stderr(o: &Output) -> String {
 
 fn ok(o: &Output, what: &str) {
     assert!(o.status.success(), "{what}: {}", stderr(o));
-}
-
-/// The CSV logs and weights, whose bytes must not depend on how the run went.
-fn outputs(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    for name in ["progress.csv", "eval.csv", "model.csv", "config.toml"] {
-        if let Ok(b) = std::fs::read(dir.join(name)) {
-            files.insert(name.to_string(), b);
-        }
-    }
-    // the final weights and those of the newest checkpoint and of the best evaluation (not the
-    // hidden folders behind the two links)
-    for sub in ["", "latest", "best"] {
-        let folder = dir.join("weights").join(sub);
-        for entry in std::fs::read_dir(&folder).expect("weights/, latest/ and best/ exist") {
-            let entry = entry.unwrap();
-            let name = entry.file_name().to_string_lossy().into_owned();
-            if entry.path().is_file() && !name.starts_with('.') {
-                files.insert(
-                    format!("weights/{sub}/{name}"),
-                    std::fs::read(entry.path()).unwrap(),
-                );
-            }
-        }
-    }
-    files
-}
-
-fn assert_same(a: &Path, b: &Path) {
-    let (x, y) = (outputs(a), outputs(b));
-    assert_eq!(x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>());
-    for (name, bytes) in &x {
-        assert!(bytes == &y[name], "{name} differs between {a:?} and {b:?}");
-    }
 }
 
 fn newest_checkpoint(dir: &Path) -> Option<u64> {
@@ -246,7 +211,7 @@ fn tensorboard_reads_every_csv_scalar_also_after_a_kill_and_resume() {
     ok(&resume(&killed), "resume after SIGKILL");
     let said = check_tensorboard(&python, &killed);
     eprintln!("killed and resumed: {said}");
-    assert_same(&whole, &killed);
+    assert_same_outputs(&whole, &killed);
     let _ = std::fs::remove_dir_all(&whole);
     let _ = std::fs::remove_dir_all(&killed);
 }
@@ -374,7 +339,7 @@ fn a_second_writer_is_refused_while_a_run_trains_and_a_killed_run_blocks_nothing
     // the first run goes on undisturbed and finishes with the bytes of an undisturbed run
     let status = first.wait().unwrap();
     assert!(status.success(), "first run: {status}");
-    assert_same(&reference, &dir);
+    assert_same_outputs(&reference, &dir);
     let _ = std::fs::remove_dir_all(&dir);
 
     // a SIGKILLed holder leaves its lock file, which blocks nothing
@@ -395,7 +360,7 @@ fn a_second_writer_is_refused_while_a_run_trains_and_a_killed_run_blocks_nothing
             .starts_with(&format!("pid {pid}\n"))
     );
     ok(&resume(&killed), "resume after the holder was killed");
-    assert_same(&reference, &killed);
+    assert_same_outputs(&reference, &killed);
     let _ = std::fs::remove_dir_all(&killed);
     let _ = std::fs::remove_dir_all(&reference);
 }

@@ -6,10 +6,13 @@
 //! The runs are small (InvertedPendulum-v5, 32-wide networks, checkpoints every 250 steps) so the
 //! whole file takes seconds on the release binary (`$DEMBPO_BIN`, as `scripts/test.sh` sets it).
 
-use std::collections::BTreeMap;
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
+
+use common::assert_same_outputs;
 
 fn dembpo_bin() -> String {
     std::env::var("DEMBPO_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_dembpo").to_string())
@@ -112,50 +115,6 @@ fn ok(o: &Output, what: &str) {
     assert!(o.status.success(), "{what}: {}", stderr(o));
 }
 
-/// The files whose bytes must not depend on interruptions: every CSV but the wall-clock
-/// `timing.csv`, and the exported weights.
-fn outputs(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    for name in ["progress.csv", "eval.csv", "model.csv", "config.toml"] {
-        if let Ok(b) = std::fs::read(dir.join(name)) {
-            files.insert(name.to_string(), b);
-        }
-    }
-    // The final weights, the newest checkpoint's (latest/) and the best evaluation's (best/);
-    // not the hidden folders behind the two links, whose names depend on how often they moved.
-    for sub in ["", "latest", "best"] {
-        let folder = dir.join("weights").join(sub);
-        for entry in std::fs::read_dir(&folder).expect("weights/, latest/ and best/ exist") {
-            let entry = entry.unwrap();
-            let name = entry.file_name().to_string_lossy().into_owned();
-            if entry.path().is_file() && !name.starts_with('.') {
-                files.insert(
-                    format!("weights/{sub}/{name}"),
-                    std::fs::read(entry.path()).unwrap(),
-                );
-            }
-        }
-    }
-    files
-}
-
-fn assert_same(a: &Path, b: &Path) {
-    let (x, y) = (outputs(a), outputs(b));
-    assert_eq!(
-        x.keys().collect::<Vec<_>>(),
-        y.keys().collect::<Vec<_>>(),
-        "same files"
-    );
-    for (name, bytes) in &x {
-        assert!(
-            bytes == &y[name],
-            "{name} differs between {} and {}",
-            a.display(),
-            b.display()
-        );
-    }
-}
-
 fn checkpoints(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir.join("checkpoints"))
         .map(|r| {
@@ -231,7 +190,7 @@ fn kill_and_resume(args: &[&str], name: &str, first_checkpoint: u64) {
         let o = resume(&killed, &[]);
         ok(&o, "resume after SIGKILL");
     }
-    assert_same(&reference, &killed);
+    assert_same_outputs(&reference, &killed);
     let _ = std::fs::remove_dir_all(&reference);
     let _ = std::fs::remove_dir_all(&killed);
 }
@@ -284,7 +243,7 @@ fn sigint_and_sigterm_checkpoint_stop_and_resume_identically() {
             "an interruption is not an error: {err}"
         );
         ok(&resume(&dir, &[]), "resume after the signal");
-        assert_same(&reference, &dir);
+        assert_same_outputs(&reference, &dir);
         let _ = std::fs::remove_dir_all(&dir);
     }
     let _ = std::fs::remove_dir_all(&reference);
@@ -307,7 +266,7 @@ fn a_second_sigint_exits_at_once_and_leaves_the_checkpoints_usable() {
     assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
     // Whatever the second signal interrupted, the newest complete checkpoint resumes.
     ok(&resume(&dir, &[]), "resume after two SIGINTs");
-    assert_same(&reference, &dir);
+    assert_same_outputs(&reference, &dir);
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&reference);
 }
@@ -381,7 +340,7 @@ fn damaged_checkpoints_are_refused_and_the_previous_one_resumes() {
         // The previous checkpoint still resumes, to the uninterrupted run's bytes.
         let o = resume(&dir, &["--checkpoint", older.to_str().unwrap()]);
         ok(&o, "resume from the older checkpoint");
-        assert_same(&reference, &dir);
+        assert_same_outputs(&reference, &dir);
         let _ = std::fs::remove_dir_all(&dir);
     }
     let _ = std::fs::remove_dir_all(&reference);
@@ -431,7 +390,7 @@ fn nan_in_a_loss_or_an_observation_stops_the_run_and_keeps_the_last_checkpoint()
         );
         // The intact checkpoint resumes (without the fault) to the uninterrupted result.
         ok(&resume(&dir, &[]), "resume after the fault");
-        assert_same(&reference, &dir);
+        assert_same_outputs(&reference, &dir);
         let _ = std::fs::remove_dir_all(&dir);
     }
     let _ = std::fs::remove_dir_all(&reference);

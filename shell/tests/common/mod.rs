@@ -2,6 +2,7 @@
 //! the learning criterion over several seeds.
 #![allow(dead_code)] // each test crate uses its own part
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The binary under test: `$DEMBPO_BIN` when set (scripts/test.sh builds the release binary
@@ -77,4 +78,50 @@ pub fn most_seeds_reach(
          {seeds:?} ({})",
         report.join(", ")
     );
+}
+
+/// The files of a run folder whose bytes must not depend on how the run went (interrupted,
+/// resumed, watched): every CSV log but the wall-clock `timing.csv`, `config.toml`, and the
+/// final weights, the newest checkpoint's (`weights/latest/`) and the best evaluation's
+/// (`weights/best/`) — not the hidden folders behind the two links, whose names depend on how
+/// often they moved.
+pub fn run_outputs(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut files = BTreeMap::new();
+    for name in ["progress.csv", "eval.csv", "model.csv", "config.toml"] {
+        if let Ok(b) = std::fs::read(dir.join(name)) {
+            files.insert(name.to_string(), b);
+        }
+    }
+    for sub in ["", "latest", "best"] {
+        let folder = dir.join("weights").join(sub);
+        for entry in std::fs::read_dir(&folder).expect("weights/, latest/ and best/ exist") {
+            let entry = entry.unwrap();
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if entry.path().is_file() && !name.starts_with('.') {
+                files.insert(
+                    format!("weights/{sub}/{name}"),
+                    std::fs::read(entry.path()).unwrap(),
+                );
+            }
+        }
+    }
+    files
+}
+
+/// Asserts that two run folders hold the same [`run_outputs`], byte for byte.
+pub fn assert_same_outputs(a: &Path, b: &Path) {
+    let (x, y) = (run_outputs(a), run_outputs(b));
+    assert_eq!(
+        x.keys().collect::<Vec<_>>(),
+        y.keys().collect::<Vec<_>>(),
+        "same files"
+    );
+    for (name, bytes) in &x {
+        assert!(
+            bytes == &y[name],
+            "{name} differs between {} and {}",
+            a.display(),
+            b.display()
+        );
+    }
 }
