@@ -2,18 +2,20 @@
 //! call): one driver over the micro-kernels of [`super::kernel`], allocation-free per call.
 //!
 //! Scheme: B is packed into panels of `NR` columns (`[panel][k][NR]`, zero-padded) into a
-//! buffer that is sized once and reused; A is read in place (each row of a micro-tile is
-//! broadcast from its own stream, so A needs no packing whatever its strides). Packing and
+//! buffer that is sized once and reused; A with contiguous rows is read in place (each row of a
+//! micro-tile is broadcast from its own stream), and A with strided rows (a transposed
+//! activation) is packed row block by row block into strips of `MR` rows, in a buffer per
+//! thread (see [`super::kernel`]). Packing and
 //! tiles are split over a persistent [`ThreadPool`] (panels, or row blocks when there are few
 //! panels). A product of one row-tile reads B in place; a one-column product is a row of dot
 //! products; a C that is not row-major is computed element by element with the same chain of
 //! fused multiply-adds. Every path gives each element the same bits whatever the split.
 
 use std::marker::PhantomData;
-use std::sync::Mutex;
+use std::sync::{Mutex, MutexGuard};
 
 use super::gemm::{Gemm, MatMut, MatRef, check_shapes};
-use super::kernel::{Kernel, Problem};
+use super::kernel::{Kernel, Problem, a_block_len};
 use super::pool::ThreadPool;
 
 /// The packed GEMM over kernel `K` with its own threads (the caller plus `threads − 1`
@@ -22,6 +24,8 @@ pub struct PackedGemm<K: Kernel> {
     pool: ThreadPool,
     /// One packing buffer per share: share 0's also serves the pool-wide products.
     packed: Vec<Mutex<Vec<f32>>>,
+    /// One buffer per thread for a row block of a strided A.
+    apacked: Vec<Mutex<Vec<f32>>>,
     kernel: PhantomData<K>,
 }
 
@@ -41,14 +45,30 @@ impl<K: Kernel> PackedGemm<K> {
             return None;
         }
         let pool = ThreadPool::new(threads);
-        let packed = (0..pool.threads())
-            .map(|_| Mutex::new(Vec::new()))
-            .collect();
+        let buffers = || {
+            (0..pool.threads())
+                .map(|_| Mutex::new(Vec::new()))
+                .collect()
+        };
         Some(Self {
+            packed: buffers(),
+            apacked: buffers(),
             pool,
-            packed,
             kernel: PhantomData,
         })
+    }
+
+    /// Thread `t`'s buffer for packing A, grown to `len` floats once (the no-allocation test
+    /// warms it up), or `None` when A is read in place (`len` 0).
+    fn a_buffer(&self, t: usize, len: usize) -> Option<MutexGuard<'_, Vec<f32>>> {
+        if len == 0 {
+            return None;
+        }
+        let mut buf = self.apacked[t].lock().expect("GEMM A-packing buffer");
+        if buf.len() < len {
+            buf.resize(len, 0.0);
+        }
+        Some(buf)
     }
 
     /// `c ← α·a·b + β·c` (or `c ← a·b + bias` with a bias, α = β = 1) with packing buffer
@@ -113,6 +133,20 @@ impl<K: Kernel> PackedGemm<K> {
             packed,
             bias: bias.map_or(std::ptr::null(), <[f32]>::as_ptr),
             unpacked: packed.is_null(),
+            apack: std::ptr::null_mut(),
+        };
+        // ⚠ A with strided rows is packed when more than one panel passes over each of its
+        // row blocks; a thread's `Problem` then points at that thread's own A buffer
+        let need_a = if a.col_stride() != 1 && panels > 1 && m > K::MR {
+            a_block_len(K::MR, k)
+        } else {
+            0
+        };
+        let with_a = |pr: &Problem, buf: &mut Option<MutexGuard<'_, Vec<f32>>>| {
+            pr.with_apack(
+                buf.as_mut()
+                    .map_or(std::ptr::null_mut(), |b| b.as_mut_ptr()),
+            )
         };
         // SAFETY (every kernel call below): the shapes were checked above and the views are in
         // bounds; `K` is available (`new`); each packing buffer holds `need` floats.
@@ -138,7 +172,8 @@ impl<K: Kernel> PackedGemm<K> {
             for p in 0..panels {
                 unsafe { K::pack_panel(&pr, p) };
             }
-            unsafe { K::tiles(&pr, 0..m, 0..panels) };
+            let mut abuf = self.a_buffer(slot, need_a);
+            unsafe { K::tiles(&with_a(&pr, &mut abuf), 0..m, 0..panels) };
             return;
         }
         // One pool call per product: either every thread packs and computes its own panels
@@ -157,7 +192,8 @@ impl<K: Kernel> PackedGemm<K> {
                 for p in mine.clone() {
                     unsafe { K::pack_panel(&pr, p) };
                 }
-                unsafe { K::tiles(&pr, 0..m, mine) };
+                let mut abuf = self.a_buffer(t, need_a);
+                unsafe { K::tiles(&with_a(&pr, &mut abuf), 0..m, mine) };
             });
         } else {
             let per = m.div_ceil(threads).div_ceil(K::MR) * K::MR;
@@ -172,7 +208,8 @@ impl<K: Kernel> PackedGemm<K> {
                     for p in 0..panels {
                         unsafe { K::pack_panel(&mine, p) };
                     }
-                    unsafe { K::tiles(&mine, rows.clone(), 0..panels) };
+                    let mut abuf = self.a_buffer(t, need_a);
+                    unsafe { K::tiles(&with_a(&mine, &mut abuf), rows.clone(), 0..panels) };
                 };
                 if t == 0 {
                     run(pr.packed_buffer());

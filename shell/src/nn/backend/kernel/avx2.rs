@@ -186,7 +186,7 @@ unsafe fn store(ptr: *mut f32, v: __m256, full: bool, mask: __m256i) {
 #[inline]
 unsafe fn micro<const M: usize, const H: usize>(pr: &Problem, t: Tile) {
     let mut acc = [[_mm256_setzero_ps(); H]; M];
-    let (rsa, csa) = (pr.rsa, pr.csa);
+    let (rsa, csa) = (t.rsa, t.csa);
     let (a, bp, cols) = (t.a, t.b, t.cols);
     let (n0, n1) = (cols.min(8), cols.saturating_sub(8).min(8));
     let (m0, m1) = (lane_mask(n0), lane_mask(n1));

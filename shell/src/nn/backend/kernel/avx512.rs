@@ -198,7 +198,7 @@ fn transpose_16x16(rows: &mut [__m512; 16]) {
 #[inline]
 unsafe fn micro<const M: usize, const H: usize>(pr: &Problem, t: Tile) {
     let mut acc = [[_mm512_setzero_ps(); H]; M];
-    let (rsa, csa) = (pr.rsa, pr.csa);
+    let (rsa, csa) = (t.rsa, t.csa);
     let (a, bp, cols) = (t.a, t.b, t.cols);
     let mask = |lo: usize| -> __mmask16 {
         let n = cols.saturating_sub(lo).min(16);

@@ -6,6 +6,14 @@
 //! `acc + bias`; the one-column products are the same 16-lane dot product on every kernel. So
 //! the kernels differ in speed, never in the bits they produce, and neither does the split of
 //! a product over threads.
+//!
+//! The tiles of a product are walked in row blocks of [`ROW_BLOCK_TILES`] tiles, every panel
+//! passing over one block before the next: a block of A then stays in L2 while the panels pass,
+//! where a walk of all rows per panel streams the whole of A (256 KB for a 256-wide layer) from
+//! L3 once per panel. An A whose rows are not contiguous (the `Xᵀ` of a weight gradient) is first
+//! copied, block by block, into strips of `MR` rows laid out `[k][MR]`, so that each step along
+//! k reads one cache line of A instead of one per row. Neither changes any element's chain of
+//! multiply-adds.
 
 use std::ops::Range;
 
@@ -71,6 +79,19 @@ pub struct Problem {
     /// B is read in place (its rows contiguous) instead of from packed panels: for products of
     /// one row-tile, where every element of B is used once and packing would only copy it.
     pub unpacked: bool,
+    /// Room for one row block of A packed into strips ([`a_block_len`] floats), or null: A is
+    /// read in place.
+    pub apack: *mut f32,
+}
+
+/// Tiles per row block of [`for_each_tile`]: 16 tiles of 6 rows and a 256-long k make a 96 KB
+/// block of A, a fifth of a Zen 3 core's L2 (measured on cold-cache 256³ products, AMD EPYC
+/// Zen 3: blocks of 4, 8 and 16 tiles gave +12 %, +16 % and +17 % over one block of all rows).
+pub const ROW_BLOCK_TILES: usize = 16;
+
+/// Floats of [`Problem::apack`] for a kernel with `mr`-row tiles and depth `k`.
+pub fn a_block_len(mr: usize, k: usize) -> usize {
+    ROW_BLOCK_TILES * mr * k
 }
 
 // SAFETY: the pointers come from borrows that outlive the pool call; threads write disjoint
@@ -84,6 +105,11 @@ impl Problem {
     /// capture the whole `Sync` value rather than its raw-pointer fields).
     pub fn with_packed(&self, packed: *mut f32) -> Self {
         Self { packed, ..*self }
+    }
+
+    /// The same product with A packed into `apack` (null: read in place).
+    pub fn with_apack(&self, apack: *mut f32) -> Self {
+        Self { apack, ..*self }
     }
 
     /// The packing buffer (a method, for the same reason).
@@ -108,6 +134,14 @@ impl Problem {
         for kk in 0..self.k {
             // SAFETY: row kk of the panel lies inside the packing buffer.
             let row = unsafe { std::slice::from_raw_parts_mut(dst.add(kk * NR), NR) };
+            if self.csb == 1 && cols == NR {
+                // a whole row as one fixed-length copy: vector moves, where a copy of `cols`
+                // elements is a call to `memmove` per row (6 % of an ensemble step, perf)
+                // SAFETY: elements (kk, j0..j0 + NR) of B are in bounds.
+                let src = unsafe { &*self.b.add(kk * self.rsb + j0).cast::<[f32; NR]>() };
+                row.copy_from_slice(src);
+                continue;
+            }
             if self.csb == 1 {
                 // SAFETY: elements (kk, j0..j0 + cols) of B are in bounds.
                 let src =
@@ -145,8 +179,10 @@ impl Problem {
 /// Where one micro-tile reads and writes.
 #[derive(Clone, Copy)]
 pub struct Tile {
-    /// The tile's first row of A.
+    /// The tile's first row of A: element `(r, kk)` at `a + r·rsa + kk·csa`.
     pub a: *const f32,
+    pub rsa: usize,
+    pub csa: usize,
     /// Its panel of B: element `(kk, j)` at `b + kk·bstride + j` (packed: `bstride = NR`).
     pub b: *const f32,
     pub bstride: usize,
@@ -157,9 +193,11 @@ pub struct Tile {
     pub cols: usize,
 }
 
-/// Walks the tiles of `rows × panels` in the order every kernel uses, calling `micro(mr, tile)`
-/// for each (`mr` ≤ `mr_max` rows). Always inlined, so that `micro` is compiled with the
-/// target features of the kernel function that calls this.
+/// Walks the tiles of `rows × panels` in the order every kernel uses — row blocks of
+/// [`ROW_BLOCK_TILES`] tiles, each block's tiles panel by panel — calling `micro(mr, tile)` for
+/// each (`mr` ≤ `mr_max` rows), after packing each block of A into `pr.apack` when that is not
+/// null. Always inlined, so that `micro` and the packing are compiled with the target features
+/// of the kernel function that calls this.
 #[inline(always)]
 pub fn for_each_tile(
     pr: &Problem,
@@ -169,23 +207,68 @@ pub fn for_each_tile(
     panels: Range<usize>,
     mut micro: impl FnMut(usize, Tile),
 ) {
-    for p in panels {
-        let j0 = p * nr;
-        let (b, bstride) = pr.panel_source(p, nr);
-        let tile = |i: usize| Tile {
-            a: pr.a.wrapping_add(i * pr.rsa),
-            b,
-            bstride,
-            c: pr.c.wrapping_add(i * pr.rsc + j0),
-            bias: pr.panel_bias(p, nr),
-            cols: nr.min(pr.n - j0),
+    let block = ROW_BLOCK_TILES * mr_max;
+    let mut r0 = rows.start;
+    while r0 < rows.end {
+        let r1 = (r0 + block).min(rows.end);
+        // where the block's first tile reads A, its strides, and the step to the next tile
+        let (a0, rsa, csa, step) = if pr.apack.is_null() {
+            (
+                pr.a.wrapping_add(r0 * pr.rsa),
+                pr.rsa,
+                pr.csa,
+                mr_max * pr.rsa,
+            )
+        } else {
+            // SAFETY: `apack` holds `a_block_len(mr_max, k)` floats (the field's contract) and
+            // rows r0..r1 of A are in bounds
+            unsafe { pack_a_block(pr, r0..r1, mr_max) };
+            (pr.apack.cast_const(), 1, mr_max, mr_max * pr.k)
         };
-        let mut i = rows.start;
-        while i < rows.end {
-            let mr = mr_max.min(rows.end - i);
-            micro(mr, tile(i));
-            i += mr;
+        for p in panels.clone() {
+            let j0 = p * nr;
+            let (b, bstride) = pr.panel_source(p, nr);
+            let (mut i, mut a) = (r0, a0);
+            while i < r1 {
+                let mr = mr_max.min(r1 - i);
+                let tile = Tile {
+                    a,
+                    rsa,
+                    csa,
+                    b,
+                    bstride,
+                    c: pr.c.wrapping_add(i * pr.rsc + j0),
+                    bias: pr.panel_bias(p, nr),
+                    cols: nr.min(pr.n - j0),
+                };
+                micro(mr, tile);
+                i += mr;
+                a = a.wrapping_add(step);
+            }
         }
+        r0 = r1;
+    }
+}
+
+/// Copies rows `rows` of A (at most [`ROW_BLOCK_TILES`] tiles) into `pr.apack` as strips of
+/// `mr` rows, each `[k][mr]` (the last strip's missing rows are never read).
+///
+/// # Safety
+/// `pr.apack` holds [`a_block_len`]`(mr, pr.k)` floats; rows `rows` of A are in bounds.
+#[inline(always)]
+unsafe fn pack_a_block(pr: &Problem, rows: Range<usize>, mr: usize) {
+    let mut i = rows.start;
+    let mut dst = pr.apack;
+    while i < rows.end {
+        let m = mr.min(rows.end - i);
+        for kk in 0..pr.k {
+            for r in 0..m {
+                // SAFETY: element (i + r, kk) of A, and slot kk·mr + r of this strip
+                unsafe { *dst.add(kk * mr + r) = *pr.a.add((i + r) * pr.rsa + kk * pr.csa) };
+            }
+        }
+        dst = dst.wrapping_add(mr * pr.k);
+        i += m;
     }
 }
 

@@ -92,7 +92,7 @@ unsafe fn micro<const M: usize>(pr: &Problem, t: Tile) {
         let b = unsafe { std::slice::from_raw_parts(t.b.add(kk * t.bstride), width) };
         for (r, acc_r) in acc.iter_mut().enumerate() {
             // SAFETY: element kk of row r of A
-            let a = unsafe { *t.a.add(r * pr.rsa + kk * pr.csa) };
+            let a = unsafe { *t.a.add(r * t.rsa + kk * t.csa) };
             for (x, &bj) in acc_r.iter_mut().zip(b) {
                 *x = a.mul_add(bj, *x);
             }
