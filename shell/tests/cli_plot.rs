@@ -83,6 +83,57 @@ fn experiment_plot_and_table() {
 }
 
 #[test]
+fn statistics_at_steps_and_thresholds() {
+    let exp = tmp("stats");
+    // dembpo's seeds climb 100 and 101 per 1000 steps, mbpo's 80 and 81
+    for (variant, scale) in [("dembpo", 100.0), ("mbpo", 80.0)] {
+        for seed in 0..2 {
+            write_run(
+                &exp.join(variant).join(format!("seed{seed}")),
+                scale + seed as f64,
+            );
+        }
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args([
+            "plot",
+            exp.to_str().unwrap(),
+            "--at",
+            "5000,20000",
+            "--thresholds",
+            "500,1000",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = std::fs::read_to_string(exp.join("results.md")).unwrap();
+    assert!(
+        table.contains("| variant | seeds | final return, mean [95 % CI] | IQM | return at 5000 | return at 20000 | steps to 500 | steps to 1000 |"),
+        "{table}"
+    );
+    // at 5000: 500 and 505; the mean curve reaches 1000 at 10 000 steps (1005), where each seed
+    // reaches it too (1000 and 1010); mbpo's never does (805)
+    assert!(
+        table.contains("| dembpo | 2 | 1005.0 [1000.0, 1010.0] | — | 502.5 [500.0, 505.0] | — (0/2 there) | 5000 (2/2) | 10000 (2/2) |"),
+        "{table}"
+    );
+    assert!(
+        table.contains("| mbpo | 2 | 805.0 [800.0, 810.0] | — | 402.5 [400.0, 405.0] | — (0/2 there) | 7000 (2/2) | not reached (0/2) |"),
+        "{table}"
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args(["plot", exp.to_str().unwrap(), "--at", "5k"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("invalid value '5k' for '--at <STEPS>'"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
 fn plot_bad_input() {
     let empty = tmp("empty");
     let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))

@@ -10,6 +10,7 @@ use dembpo::report::csv_table::Table;
 use dembpo::report::curves::{curves, markdown_table};
 use dembpo::report::plot::{Reference, learning_curves_png, lines_png};
 use dembpo::report::runs::{Until, collect, cut_at};
+use dembpo::report::stats::statistics_table;
 
 #[derive(Debug, Args)]
 pub struct PlotArgs {
@@ -31,6 +32,14 @@ pub struct PlotArgs {
     /// that the table compares the variants at equal steps.
     #[arg(long, value_name = "STEP|common")]
     pub until: Option<Until>,
+    /// Env steps at which the statistics table gives each variant's return (mean and 95 %
+    /// bootstrap interval over seeds), e.g. `--at 25000,50000,100000`.
+    #[arg(long, value_delimiter = ',', value_name = "STEPS")]
+    pub at: Vec<f64>,
+    /// Returns for which the statistics table gives the first step the mean curve reaches them
+    /// (and how many seeds reach them alone), e.g. `--thresholds 1000,2000,3000`.
+    #[arg(long, value_delimiter = ',', value_name = "RETURNS")]
+    pub thresholds: Vec<f64>,
 }
 
 /// Groups of `model.csv` columns drawn together, with their file name and axis label.
@@ -108,8 +117,13 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
         value,
         label: args.reference_label.clone(),
     });
-    // The table first: a picture that cannot be drawn never costs the numbers.
-    let table = markdown_table(&curves);
+    // The tables first: a picture that cannot be drawn never costs the numbers.
+    let runs: Vec<&[_]> = groups.values().map(Vec::as_slice).collect();
+    let table = format!(
+        "{}\n{}",
+        markdown_table(&curves),
+        statistics_table(&curves, &runs, &args.at, &args.thresholds)
+    );
     let md = out.join("results.md");
     std::fs::write(&md, &table).with_context(|| format!("cannot write {}", md.display()))?;
     print!("{table}");

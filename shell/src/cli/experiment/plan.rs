@@ -136,6 +136,8 @@ pub(super) fn report(out: &Path, plan: &Plan) -> anyhow::Result<()> {
         reference: None,
         reference_label: "reference".into(),
         until: None,
+        at: Vec::new(),
+        thresholds: Vec::new(),
     })
 }
 
