@@ -493,13 +493,51 @@ impl DynamicsModel {
         mean: &mut [f32],
         logvar: &mut [f32],
     ) -> Result<(), DynamicsError> {
-        let mut xs = x.to_vec();
-        standardize_in_place(&self.input_norm, &mut xs)?;
-        let rep = replicate(&xs, self.cfg.members);
+        self.predict_all_members_with_workspace(
+            x,
+            &mut AllMembersWorkspace::default(),
+            mean,
+            logvar,
+        )
+    }
+
+    /// [`Self::predict_all_members_into`] in the caller's buffers `buffers` (kept for this
+    /// model): allocation-free once they are sized, while the number of rows stays the same.
+    pub fn predict_all_members_with_workspace(
+        &self,
+        x: &[f32],
+        buffers: &mut AllMembersWorkspace,
+        mean: &mut [f32],
+        logvar: &mut [f32],
+    ) -> Result<(), DynamicsError> {
+        self.standardize_replicated_into(x, &mut buffers.rep)?;
         let n = x.len() / self.inputs().max(1);
-        let mut ws = self.ensemble.predict_workspace(n);
+        if buffers.rows != n {
+            buffers.ws = None;
+            buffers.rows = n;
+        }
+        let ws = buffers
+            .ws
+            .get_or_insert_with(|| self.ensemble.predict_workspace(n));
         self.ensemble
-            .predict_with_workspace(&rep, &mut ws, mean, logvar)?;
+            .predict_with_workspace(&buffers.rep, ws, mean, logvar)?;
+        Ok(())
+    }
+
+    /// Raw inputs `x` (`[n][S + A]`) standardised with this model's input statistics and
+    /// repeated for every member into `rep` (resized to `[E][n][S + A]`; no allocation once it
+    /// has grown).
+    pub fn standardize_replicated_into(
+        &self,
+        x: &[f32],
+        rep: &mut Vec<f32>,
+    ) -> Result<(), DynamicsError> {
+        rep.resize(self.cfg.members * x.len(), 0.0);
+        let (first, rest) = rep.split_at_mut(x.len());
+        self.input_norm.apply_into(x, first)?;
+        for block in rest.chunks_exact_mut(x.len().max(1)) {
+            block.copy_from_slice(first);
+        }
         Ok(())
     }
 
@@ -507,6 +545,15 @@ impl DynamicsModel {
     pub fn params(&self) -> &Params<f32> {
         self.ensemble.params()
     }
+}
+
+/// Buffers of [`DynamicsModel::predict_all_members_with_workspace`] for one model: the standardised
+/// inputs replicated for every member, and an inference workspace sized for `rows` rows.
+#[derive(Default)]
+pub struct AllMembersWorkspace {
+    rep: Vec<f32>,
+    rows: usize,
+    ws: Option<EnsemblePredictWorkspace<f32>>,
 }
 
 /// MBPO's per-layer decay for its 4 hidden layers + output; other depths keep the hidden-layer

@@ -312,6 +312,7 @@ pub fn stage2_update<R: Rng>(
         boot_s,
         ws,
         scratch: Scratch::default(),
+        hold_mse: HoldoutMse::default(),
         rng,
     };
     descend(model, &mut objective, &inputs, stage1)
@@ -373,6 +374,7 @@ struct Dembpo<'r, R> {
     idx_s: Vec<usize>,
     ws: EnsembleWorkspace<f32>,
     scratch: Scratch,
+    hold_mse: HoldoutMse,
     rng: &'r mut R,
 }
 
@@ -467,18 +469,48 @@ fn descend(
 
 /// Per-member MSE of predicted means `[E][n][D]` against `reference` (same layout).
 fn member_mse(mean: &[f32], reference: &[f32], e: usize) -> Vec<f64> {
+    let mut out = Vec::new();
+    member_mse_into(mean, reference, e, &mut out);
+    out
+}
+
+/// [`member_mse`] into `out` (cleared first).
+fn member_mse_into(mean: &[f32], reference: &[f32], e: usize, out: &mut Vec<f64>) {
     let block = mean.len() / e.max(1);
-    (0..e)
-        .map(|m| {
-            let r = m * block..(m + 1) * block;
-            let se: f64 = mean[r.clone()]
-                .iter()
-                .zip(&reference[r])
-                .map(|(a, b)| f64::from(a - b).powi(2))
-                .sum();
-            se / block.max(1) as f64
-        })
-        .collect()
+    out.clear();
+    out.extend((0..e).map(|m| {
+        let r = m * block..(m + 1) * block;
+        let se: f64 = mean[r.clone()]
+            .iter()
+            .zip(&reference[r])
+            .map(|(a, b)| f64::from(a - b).powi(2))
+            .sum();
+        se / block.max(1) as f64
+    }));
+}
+
+/// Buffers of the would-be elites' holdout MSE that every step's holdout evaluation reports,
+/// reused from step to step.
+#[derive(Default)]
+struct HoldoutMse {
+    mse: Vec<f64>,
+    ranked: Vec<usize>,
+}
+
+impl HoldoutMse {
+    /// The mean over the `k` members of lowest MSE of the means `[E][n][D]` against
+    /// `reference`: the elites' MSE if they were chosen now (as [`best_members`] chooses them).
+    fn best_k(&mut self, mean: &[f32], reference: &[f32], e: usize, k: usize) -> f64 {
+        member_mse_into(mean, reference, e, &mut self.mse);
+        let (mse, ranked) = (&self.mse, &mut self.ranked);
+        ranked.clear();
+        ranked.extend(0..mse.len());
+        // Ties by index: the order of [`best_members`]' stable sort, without its buffer.
+        ranked.sort_unstable_by(|&a, &b| mse[a].total_cmp(&mse[b]).then(a.cmp(&b)));
+        ranked.truncate(k.min(mse.len()));
+        ranked.sort_unstable();
+        super::dynamics::elite_mean(ranked, mse)
+    }
 }
 
 /// Per-member MSE of the means on `rows` (real rows: the reference is the target).
@@ -496,11 +528,6 @@ fn best_members(mse: &[f64], k: usize) -> Vec<usize> {
     let mut out = ranked[..k.min(mse.len())].to_vec();
     out.sort_unstable();
     out
-}
-
-/// The mean of the `k` smallest values: the elites' MSE if they were chosen now.
-fn best_k_mean(mse: &[f64], k: usize) -> f64 {
-    super::dynamics::elite_mean(&best_members(mse, k), mse)
 }
 
 /// Buffers of [`evaluate`], sized on first use and reused by every later step, so that stage 2's

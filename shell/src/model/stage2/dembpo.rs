@@ -4,7 +4,7 @@
 
 use rand::Rng;
 
-use super::{BiasEstimate, Dembpo, Objective, Rows, Scratch, Stage2Error, best_k_mean, member_mse};
+use super::{BiasEstimate, Dembpo, Objective, Rows, Scratch, Stage2Error};
 use crate::model::dynamics::DynamicsModel;
 use crate::nn::ensemble::EnsembleWorkspace;
 use crate::nn::loss::{DiagGaussians, DiagGaussiansGrad, w2_squared_with_grad};
@@ -118,7 +118,9 @@ impl<R: Rng> Objective for Dembpo<'_, R> {
             scratch,
         )?;
         // The bias pass predicted every member on the real holdout rows: their MSE comes free.
-        let mse = member_mse(ws.mean(), &self.real_hold.ref_mean, e);
+        let mse = self
+            .hold_mse
+            .best_k(ws.mean(), &self.real_hold.ref_mean, e, self.n_elites);
         let s = evaluate(
             model,
             &self.shift_hold,
@@ -131,7 +133,7 @@ impl<R: Rng> Objective for Dembpo<'_, R> {
             ws,
             scratch,
         )?;
-        Ok((b, s, best_k_mean(&mse, self.n_elites)))
+        Ok((b, s, mse))
     }
 
     fn objective(&self, bias: f64, shift: f64) -> f64 {

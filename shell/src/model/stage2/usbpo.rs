@@ -17,8 +17,8 @@
 use dembpo_core::w2::w2_diag_with_grad;
 use rand::Rng;
 
-use super::{Inputs, Objective, Rows, Stage2Error, best_k_mean, member_mse};
-use crate::model::dynamics::DynamicsModel;
+use super::{HoldoutMse, Inputs, Objective, Rows, Stage2Error};
+use crate::model::dynamics::{AllMembersWorkspace, DynamicsModel};
 use crate::nn::ensemble::EnsembleWorkspace;
 
 /// Which member of M1 (`m1`) and of M2 (`m2`) each batch position uses.
@@ -42,33 +42,49 @@ pub(super) struct RawGrad<'a> {
     pub std: &'a mut [f32],
 }
 
+/// Buffers of [`usbpo_terms`]: the picked rows of M2 (`q`) and of M1 (`p`), means then σ, and
+/// one W2's gradients with respect to the picked M2 rows.
+#[derive(Default)]
+pub(super) struct TermsScratch {
+    q: [Vec<f32>; 2],
+    p: [Vec<f32>; 2],
+    g: [Vec<f32>; 2],
+}
+
 /// USB-PO's (bias, shift) on one batch of B rows of dimension `d`, from M2's and M1's
-/// Gaussians on the same rows; with `grad`, also its gradients (overwritten).
+/// Gaussians on the same rows; with `grad`, also its gradients (overwritten). Allocation-free
+/// once `scratch` has grown.
 pub(super) fn usbpo_terms(
     m2: Raw<'_>,
     m1: Raw<'_>,
     pairing: &Pairing,
     d: usize,
+    scratch: &mut TermsScratch,
     grad: Option<RawGrad<'_>>,
 ) -> Result<(f64, f64), Stage2Error> {
     let b = pairing.m2.len();
     let e = m2.mean.len() / (b * d).max(1);
-    let rows = |g: &Raw<'_>, members: &[usize]| -> (Vec<f32>, Vec<f32>) {
-        let pick = |v: &[f32]| -> Vec<f32> {
-            (0..b)
-                .flat_map(|r| &v[(members[r] * b + r) * d..(members[r] * b + r + 1) * d])
-                .copied()
-                .collect()
-        };
-        (pick(g.mean), pick(g.std))
+    let rows = |g: &Raw<'_>, members: &[usize], out: &mut [Vec<f32>; 2]| {
+        for (v, o) in [g.mean, g.std].into_iter().zip(out.iter_mut()) {
+            o.clear();
+            for (r, &m) in members.iter().enumerate() {
+                o.extend_from_slice(&v[(m * b + r) * d..(m * b + r + 1) * d]);
+            }
+        }
     };
-    let (qm, qs) = rows(&m2, &pairing.m2);
-    let (pm, ps) = rows(&m1, &pairing.m1);
-    let (mut gm, mut gs) = (vec![0.0f32; b * d], vec![0.0f32; b * d]);
+    let TermsScratch { q, p, g } = scratch;
+    rows(&m2, &pairing.m2, q);
+    rows(&m1, &pairing.m1, p);
+    let ([qm, qs], [pm, ps]) = (&*q, &*p);
+    let [gm, gs] = g;
+    for v in [&mut *gm, &mut *gs] {
+        v.clear();
+        v.resize(b * d, 0.0);
+    }
     let w2 = |am: &[f32], a_s: &[f32], bm: &[f32], bs: &[f32], gm: &mut [f32], gs: &mut [f32]| {
         w2_diag_with_grad(am, a_s, bm, bs, gm, gs).map(f64::from)
     };
-    let shift = w2(&qm, &qs, &pm, &ps, &mut gm, &mut gs)? / b as f64;
+    let shift = w2(qm, qs, pm, ps, gm, gs)? / b as f64;
     let mut grad = grad;
     // Scatters `k ·` the gradient of the picked M2 rows into their members' places.
     let scatter = |g: &mut RawGrad<'_>, k: f32, gm: &[f32], gs: &[f32]| {
@@ -83,24 +99,17 @@ pub(super) fn usbpo_terms(
     if let Some(g) = grad.as_mut() {
         g.mean.fill(0.0);
         g.std.fill(0.0);
-        scatter(g, (g.w.1 / b as f64) as f32, &gm, &gs);
+        scatter(g, (g.w.1 / b as f64) as f32, gm, gs);
     }
     let per_pair = (b * (e.max(2) - 1)) as f64;
     let mut bias = 0.0;
     for m in 0..e {
         let r = m * b * d..(m + 1) * b * d;
-        bias += w2(
-            &qm,
-            &qs,
-            &m2.mean[r.clone()],
-            &m2.std[r.clone()],
-            &mut gm,
-            &mut gs,
-        )?;
+        bias += w2(qm, qs, &m2.mean[r.clone()], &m2.std[r.clone()], gm, gs)?;
         if let Some(g) = grad.as_mut() {
             // Both sides are M2: the picked rows and member m's rows.
             let k = (g.w.0 / per_pair) as f32;
-            scatter(g, k, &gm, &gs);
+            scatter(g, k, gm, gs);
             for (i, at) in r.enumerate() {
                 g.mean[at] -= k * gm[i];
                 g.std[at] -= k * gs[i];
@@ -121,10 +130,38 @@ struct Usbpo<'a> {
     step: usize,
     batch: usize,
     hold: Rows,
+    /// The holdout's standardised inputs replicated for every member, fixed for the call.
+    hold_rep: Vec<f32>,
     /// M1's raw means and σ on the holdout pairs, fixed for the call.
     hold_m1: (Vec<f32>, Vec<f32>),
     pairing: Pairing,
     ws: EnsembleWorkspace<f32>,
+    /// Every step's buffers, sized by the first and reused after.
+    step_rows: StepRows,
+    pass: PassScratch,
+    hold_mse: HoldoutMse,
+}
+
+/// One training step's rows: raw, and standardised by M2 for every member; M1's raw means and
+/// σ on them, with the buffers of M1's prediction.
+#[derive(Default)]
+struct StepRows {
+    raw: Vec<f32>,
+    rep: Vec<f32>,
+    m1_mean: Vec<f32>,
+    m1_std: Vec<f32>,
+    m1_pred: AllMembersWorkspace,
+}
+
+/// Buffers of [`pass`]: M2's raw means and σ, the gradients with respect to them, and the
+/// terms' own.
+#[derive(Default)]
+struct PassScratch {
+    mean: Vec<f32>,
+    std: Vec<f32>,
+    grad_mean: Vec<f32>,
+    grad_std: Vec<f32>,
+    terms: TermsScratch,
 }
 
 impl<'a> Inputs<'a> {
@@ -148,6 +185,16 @@ impl<'a> Inputs<'a> {
             m1: m1_members,
             m2: draw(),
         };
+        let mut step_rows = StepRows::default();
+        let mut hold_m1 = (Vec::new(), Vec::new());
+        raw_prediction(
+            self.m1,
+            hold_raw,
+            &mut step_rows.m1_pred,
+            &mut hold_m1.0,
+            &mut hold_m1.1,
+        )?;
+        let hold_rep = (0..e).flat_map(|_| hold.x.iter().copied()).collect();
         Ok(Box::new(Usbpo {
             m1: self.m1,
             weights: (2.0 * self.lambda, 2.0 * (1.0 - self.lambda)),
@@ -155,22 +202,34 @@ impl<'a> Inputs<'a> {
             inputs: self.shift_inputs,
             step: 0,
             batch,
-            hold_m1: raw_prediction(self.m1, hold_raw)?,
+            hold_m1,
+            hold_rep,
             hold,
             pairing,
             ws: model.ensemble().workspace(batch),
+            step_rows,
+            pass: PassScratch::default(),
+            hold_mse: HoldoutMse::default(),
         }))
     }
 }
 
-/// `model`'s per-member means and σ in raw target units for raw inputs `x`.
-fn raw_prediction(model: &DynamicsModel, x: &[f32]) -> Result<(Vec<f32>, Vec<f32>), Stage2Error> {
+/// `model`'s per-member means and σ in raw target units for raw inputs `x`, into `mean` and
+/// `std` (resized), through the prediction buffers `pred`.
+fn raw_prediction(
+    model: &DynamicsModel,
+    x: &[f32],
+    pred: &mut AllMembersWorkspace,
+    mean: &mut Vec<f32>,
+    std: &mut Vec<f32>,
+) -> Result<(), Stage2Error> {
     let n = x.len() / model.inputs();
     let size = model.config().members * n * model.targets();
-    let (mut mean, mut logvar) = (vec![0.0; size], vec![0.0; size]);
-    model.predict_all_members_into(x, &mut mean, &mut logvar)?;
-    to_raw(model, &mut mean, &mut logvar);
-    Ok((mean, logvar))
+    mean.resize(size, 0.0);
+    std.resize(size, 0.0);
+    model.predict_all_members_with_workspace(x, pred, mean, std)?;
+    to_raw(model, mean, std);
+    Ok(())
 }
 
 /// Standardised means and log-variances of `model`, in place, into raw means and σ.
@@ -183,25 +242,34 @@ fn to_raw(model: &DynamicsModel, mean: &mut [f32], logvar_to_std: &mut [f32]) {
     }
 }
 
-/// M2's Gaussians on the standardised inputs `xs` (every member the same rows; the means stay in
-/// `ws`) and the terms against M1's raw `m1`; with `weights`, their gradients backpropagated.
+/// `v` cleared and refilled with `src`, keeping its allocation.
+fn copy_into(v: &mut Vec<f32>, src: &[f32]) {
+    v.clear();
+    v.extend_from_slice(src);
+}
+
+/// M2's Gaussians on the standardised inputs `rep` (`[E][B][in]`, every member the same rows;
+/// the means stay in `ws`) and the terms against M1's raw `m1`; with `weights`, their gradients
+/// backpropagated.
+#[allow(clippy::too_many_arguments)]
 fn pass(
     model: &mut DynamicsModel,
     ws: &mut EnsembleWorkspace<f32>,
     pairing: &Pairing,
-    xs: &[f32],
+    rep: &[f32],
     m1: (&[f32], &[f32]),
     weights: Option<(f64, f64)>,
+    s: &mut PassScratch,
 ) -> Result<(f64, f64), Stage2Error> {
-    let (e, d) = (model.config().members, model.targets());
-    let rep: Vec<f32> = (0..e).flat_map(|_| xs.iter().copied()).collect();
-    model.ensemble().forward_with_workspace(&rep, ws)?;
-    let (mut mean, mut std) = (ws.mean().to_vec(), ws.logvar().to_vec());
-    to_raw(model, &mut mean, &mut std);
+    let d = model.targets();
+    model.ensemble().forward_with_workspace(rep, ws)?;
+    copy_into(&mut s.mean, ws.mean());
+    copy_into(&mut s.std, ws.logvar());
+    to_raw(model, &mut s.mean, &mut s.std);
     let (m2, m1) = (
         Raw {
-            mean: &mean,
-            std: &std,
+            mean: &s.mean,
+            std: &s.std,
         },
         Raw {
             mean: m1.0,
@@ -209,22 +277,25 @@ fn pass(
         },
     );
     let Some(w) = weights else {
-        return usbpo_terms(m2, m1, pairing, d, None);
+        return usbpo_terms(m2, m1, pairing, d, &mut s.terms, None);
     };
-    let (mut gm, mut gs) = (vec![0.0; mean.len()], vec![0.0; mean.len()]);
+    let n = s.mean.len();
+    let (gm, gs) = (&mut s.grad_mean, &mut s.grad_std);
+    gm.resize(n, 0.0);
+    gs.resize(n, 0.0);
     let grad = RawGrad {
         w,
-        mean: &mut gm,
-        std: &mut gs,
+        mean: gm,
+        std: gs,
     };
-    let terms = usbpo_terms(m2, m1, pairing, d, Some(grad))?;
+    let terms = usbpo_terms(m2, m1, pairing, d, &mut s.terms, Some(grad))?;
     // Back into the network's outputs: μ = μ̂·sd + mu, σ = e^{logvar/2}·sd.
     let sd = model.target_norm().std();
-    for k in 0..gm.len() {
+    for k in 0..n {
         gm[k] *= sd[k % d];
-        gs[k] *= 0.5 * std[k];
+        gs[k] *= 0.5 * s.std[k];
     }
-    model.ensemble_mut().backward_with_workspace(&gm, &gs, ws)?;
+    model.ensemble_mut().backward_with_workspace(gm, gs, ws)?;
     Ok(terms)
 }
 
@@ -232,27 +303,33 @@ impl Objective for Usbpo<'_> {
     fn train_step(&mut self, model: &mut DynamicsModel) -> Result<f64, Stage2Error> {
         let d_in = model.inputs();
         let n = self.inputs.len() / d_in;
-        let raw: Vec<f32> = (0..self.batch)
-            .flat_map(|r| {
-                let i = (self.step * self.batch + r) % n;
-                &self.inputs[i * d_in..(i + 1) * d_in]
-            })
-            .copied()
-            .collect();
+        let rows = &mut self.step_rows;
+        rows.raw.clear();
+        for r in 0..self.batch {
+            let i = (self.step * self.batch + r) % n;
+            rows.raw
+                .extend_from_slice(&self.inputs[i * d_in..(i + 1) * d_in]);
+        }
         self.step += 1;
-        let xs = model.standardize_inputs(&raw)?;
-        let (m1_mean, m1_std) = raw_prediction(self.m1, &raw)?;
-        let m1 = (m1_mean.as_slice(), m1_std.as_slice());
+        model.standardize_replicated_into(&rows.raw, &mut rows.rep)?;
+        let (mean, std) = (&mut rows.m1_mean, &mut rows.m1_std);
+        raw_prediction(self.m1, &rows.raw, &mut rows.m1_pred, mean, std)?;
+        let m1 = (rows.m1_mean.as_slice(), rows.m1_std.as_slice());
         let w = Some(self.weights);
-        let (b, s) = pass(model, &mut self.ws, &self.pairing, &xs, m1, w)?;
+        let (ws, s) = (&mut self.ws, &mut self.pass);
+        let (b, s) = pass(model, ws, &self.pairing, &rows.rep, m1, w, s)?;
         Ok(self.objective(b, s))
     }
 
     fn holdout(&mut self, model: &mut DynamicsModel) -> Result<(f64, f64, f64), Stage2Error> {
         let m1 = (self.hold_m1.0.as_slice(), self.hold_m1.1.as_slice());
-        let (b, s) = pass(model, &mut self.ws, &self.pairing, &self.hold.x, m1, None)?;
-        let mse = member_mse(self.ws.mean(), &self.hold.ref_mean, model.config().members);
-        Ok((b, s, best_k_mean(&mse, self.n_elites)))
+        let (ws, s) = (&mut self.ws, &mut self.pass);
+        let (b, s) = pass(model, ws, &self.pairing, &self.hold_rep, m1, None, s)?;
+        let (e, k) = (model.config().members, self.n_elites);
+        let mse = self
+            .hold_mse
+            .best_k(self.ws.mean(), &self.hold.ref_mean, e, k);
+        Ok((b, s, mse))
     }
 
     fn objective(&self, bias: f64, shift: f64) -> f64 {
@@ -291,6 +368,7 @@ mod tests {
             },
             &pairing,
             1,
+            &mut TermsScratch::default(),
             Some(RawGrad {
                 w: (1.0, 1.0),
                 mean: gm,
