@@ -9,7 +9,8 @@
 # or weights); then `dembpo plot results/STUDY` writes results/STUDY/{results.md,curves.png} and
 # each run's model diagnostics, with the options given (e.g. --at 25000,50000,100000
 # --thresholds 1000,2000,3000 --reference 3330 --reference-label "MBPO paper, 100k").
-# Rerunning it replaces the copies, so a study still running can be collected again later.
+# Run folders may be symbolic links (to pick and name runs from several places). Rerunning it
+# replaces the copies, so a study still running can be collected again later.
 set -euo pipefail
 
 if [[ $# -lt 2 ]]; then
@@ -31,7 +32,7 @@ fi
 dest="$root/results/$study"
 
 # every folder under $src that holds an eval.csv is a run
-mapfile -t runs < <(find "$src" -name eval.csv -not -path '*/checkpoints/*' -printf '%h\n' | sort)
+mapfile -t runs < <(find -L "$src" -name eval.csv -not -path '*/checkpoints/*' -printf '%h\n' | sort)
 if [[ ${#runs[@]} -eq 0 ]]; then
   echo "error: no runs under $src (a run folder holds eval.csv)" >&2
   exit 2
