@@ -121,16 +121,35 @@ fn statistics_at_steps_and_thresholds() {
         table.contains("| mbpo | 2 | 805.0 [800.0, 810.0] | — | 402.5 [400.0, 405.0] | — (0/2 there) | 7000 (2/2) | not reached (0/2) |"),
         "{table}"
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
-        .args(["plot", exp.to_str().unwrap(), "--at", "5k"])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("invalid value '5k' for '--at <STEPS>'"),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    for (flag, value, why) in [
+        (
+            "--at",
+            "5k",
+            "expected an env step, a number ≥ 0 (e.g. 25000)",
+        ),
+        (
+            "--at",
+            "-1000",
+            "expected an env step, a number ≥ 0 (e.g. 25000)",
+        ),
+        (
+            "--thresholds",
+            "nan",
+            "expected a return, a finite number (e.g. 1000)",
+        ),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+            .args(["plot", exp.to_str().unwrap(), &format!("{flag}={value}")])
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains(&format!("invalid value '{value}' for '{flag} <")),
+            "{err}"
+        );
+        assert!(err.contains(why), "{err}");
+    }
 }
 
 #[test]

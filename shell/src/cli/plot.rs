@@ -34,12 +34,28 @@ pub struct PlotArgs {
     pub until: Option<Until>,
     /// Env steps at which the statistics table gives each variant's return (mean and 95 %
     /// bootstrap interval over seeds), e.g. `--at 25000,50000,100000`.
-    #[arg(long, value_delimiter = ',', value_name = "STEPS")]
+    #[arg(long, value_delimiter = ',', value_name = "STEPS", value_parser = env_step)]
     pub at: Vec<f64>,
     /// Returns for which the statistics table gives the first step the mean curve reaches them
     /// (and how many seeds reach them alone), e.g. `--thresholds 1000,2000,3000`.
-    #[arg(long, value_delimiter = ',', value_name = "RETURNS")]
+    #[arg(long, value_delimiter = ',', value_name = "RETURNS", value_parser = finite_return)]
     pub thresholds: Vec<f64>,
+}
+
+/// An env step for `--at`: a finite number ≥ 0.
+fn env_step(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err("expected an env step, a number ≥ 0 (e.g. 25000)".into()),
+    }
+}
+
+/// A return for `--thresholds`: a finite number.
+fn finite_return(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        _ => Err("expected a return, a finite number (e.g. 1000)".into()),
+    }
 }
 
 /// Groups of `model.csv` columns drawn together, with their file name and axis label.
