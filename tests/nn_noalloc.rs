@@ -10,7 +10,6 @@
 //! fails when a step allocates. A `harness = false` test (root `Cargo.toml`): no libtest
 //! threads allocate meanwhile.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -27,31 +26,8 @@ use dembpo::nn::{
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator unchanged, counting calls that obtain memory.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod alloc_count;
+use alloc_count::allocations;
 
 /// A GEMM wrapper counting calls, to bound the backend's own allocations.
 #[derive(Debug)]
@@ -84,17 +60,11 @@ impl Gemm<f32> for CountingGemm {
 
 /// (allocations, GEMM calls) of running `f` `reps` times.
 fn count(gemm: &CountingGemm, reps: usize, mut f: impl FnMut()) -> (usize, usize) {
-    let (a0, g0) = (
-        ALLOCATIONS.load(Ordering::SeqCst),
-        gemm.1.load(Ordering::SeqCst),
-    );
+    let (a0, g0) = (allocations(), gemm.1.load(Ordering::SeqCst));
     for _ in 0..reps {
         f();
     }
-    (
-        ALLOCATIONS.load(Ordering::SeqCst) - a0,
-        gemm.1.load(Ordering::SeqCst) - g0,
-    )
+    (allocations() - a0, gemm.1.load(Ordering::SeqCst) - g0)
 }
 
 fn random(n: usize, rng: &mut Xoshiro256PlusPlus) -> Vec<f32> {

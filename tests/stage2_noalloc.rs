@@ -12,9 +12,7 @@
 //!
 //! A `harness = false` test (`tests/Cargo.toml`): no libtest threads allocate meanwhile.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use dembpo::model::stage2::{BiasEstimate, Stage2Config, stage2_update};
 use dembpo::model::{DynamicsConfig, DynamicsModel, Transitions};
@@ -24,31 +22,7 @@ use dembpo_core::Direction;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator unchanged, counting calls that obtain memory.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod alloc_count;
 
 /// Steps of the shorter call: the first sizes the objective's buffers.
 const WARM: usize = 2;
@@ -153,9 +127,9 @@ fn allocations(
     };
     let (m1, mut m2) = (m1.clone(), m2.clone());
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = alloc_count::allocations();
     let report = stage2_update(&mut m2, &m1, lambda, &second.view(), shift, &cfg, &mut rng);
-    let allocs = ALLOCATIONS.load(Ordering::SeqCst) - before;
+    let allocs = alloc_count::allocations() - before;
     let report = report.unwrap();
     assert_eq!(
         report.steps, steps,

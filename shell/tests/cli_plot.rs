@@ -39,6 +39,21 @@ fn write_run_to(dir: &Path, scale: f64, last_eval: u32) {
     std::fs::write(dir.join("model.csv"), model).unwrap();
 }
 
+/// An experiment folder `name` of two variants × two seeds: dembpo's seeds climb 100 and 101 per
+/// 1000 steps, mbpo's 80 and 81.
+fn two_variants(name: &str) -> PathBuf {
+    let exp = tmp(name);
+    for (variant, scale) in [("dembpo", 100.0), ("mbpo", 80.0)] {
+        for seed in 0..2 {
+            write_run(
+                &exp.join(variant).join(format!("seed{seed}")),
+                scale + seed as f64,
+            );
+        }
+    }
+    exp
+}
+
 fn png_size(path: &Path) -> (u32, u32) {
     let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
     let mut reader = decoder.read_info().unwrap();
@@ -49,15 +64,7 @@ fn png_size(path: &Path) -> (u32, u32) {
 
 #[test]
 fn experiment_plot_and_table() {
-    let exp = tmp("exp");
-    for (variant, scale) in [("dembpo", 100.0), ("mbpo", 80.0)] {
-        for seed in 0..2 {
-            write_run(
-                &exp.join(variant).join(format!("seed{seed}")),
-                scale + seed as f64,
-            );
-        }
-    }
+    let exp = two_variants("exp");
     let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
         .args([
             "plot",
@@ -84,16 +91,7 @@ fn experiment_plot_and_table() {
 
 #[test]
 fn statistics_at_steps_and_thresholds() {
-    let exp = tmp("stats");
-    // dembpo's seeds climb 100 and 101 per 1000 steps, mbpo's 80 and 81
-    for (variant, scale) in [("dembpo", 100.0), ("mbpo", 80.0)] {
-        for seed in 0..2 {
-            write_run(
-                &exp.join(variant).join(format!("seed{seed}")),
-                scale + seed as f64,
-            );
-        }
-    }
+    let exp = two_variants("stats");
     let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
         .args([
             "plot",

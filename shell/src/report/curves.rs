@@ -104,14 +104,9 @@ pub fn markdown_table(curves: &[Curve]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::PathBuf;
 
     fn run(steps: &[f64], returns: &[f64]) -> Run {
-        Run {
-            dir: PathBuf::new(),
-            steps: steps.to_vec(),
-            returns: returns.to_vec(),
-        }
+        Run::from_curve(steps, returns)
     }
 
     #[test]

@@ -19,6 +19,16 @@ pub struct Run {
 }
 
 impl Run {
+    /// A curve with no folder behind it, for the report modules' tests.
+    #[cfg(test)]
+    pub(crate) fn from_curve(steps: &[f64], returns: &[f64]) -> Self {
+        Self {
+            dir: PathBuf::new(),
+            steps: steps.to_vec(),
+            returns: returns.to_vec(),
+        }
+    }
+
     pub fn load(dir: &Path) -> Result<Self, ReportError> {
         let path = dir.join("eval.csv");
         let t = Table::read(&path)?;
