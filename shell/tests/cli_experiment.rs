@@ -100,7 +100,9 @@ fn interrupted_experiment_resumes_and_plots() {
         std::thread::sleep(Duration::from_millis(100));
     }
     let first_done = complete(&out);
-    // Ctrl-C reaches the whole process group: the experiment and the run it started.
+    // Ctrl-C reaches the experiment's process group, which holds the runner alone: its runs
+    // are in groups of their own and get the stop from it, once (a `kill` of the runner's pid
+    // takes the same path; a second signal to a run would stop it without its checkpoint).
     let pgid = i32::try_from(child.id()).unwrap();
     assert_ne!(
         pgid,

@@ -2,7 +2,7 @@
 //! `--jobs` at once, each resumed from its checkpoint when it was interrupted.
 
 use std::collections::VecDeque;
-use std::os::unix::process::ExitStatusExt;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
@@ -184,6 +184,17 @@ pub(super) fn run_jobs(
         std::thread::sleep(Duration::from_millis(200));
         if stop.load(Ordering::Relaxed) && !announced {
             announced = true;
+            // ⚠ The runs are in process groups of their own (`start`), so neither a Ctrl-C at
+            // the terminal nor a `kill` of this process reaches them: each gets exactly one
+            // SIGTERM from here, which makes it checkpoint and stop (a second would stop it at
+            // once, without its checkpoint).
+            for r in &running {
+                if let Ok(pid) = i32::try_from(r.child.id()) {
+                    // SAFETY: kill only sends a signal, to a child this runner started and has
+                    // not reaped (so the pid cannot have been reused).
+                    unsafe { libc::kill(pid, libc::SIGTERM) };
+                }
+            }
             say(
                 bar,
                 format!(
@@ -219,6 +230,9 @@ pub(super) fn start(exe: &Path, job: Job) -> anyhow::Result<Running> {
         .context("cannot create the run's log")?;
     let child = Command::new(exe)
         .args(&job.args)
+        // its own process group: only the runner signals it (see `run_jobs`' stop)
+        .process_group(0)
+        .stdin(Stdio::null())
         .stdout(Stdio::from(log.try_clone()?))
         .stderr(Stdio::from(log))
         .spawn()
