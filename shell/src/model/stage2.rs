@@ -502,14 +502,8 @@ impl HoldoutMse {
     /// `reference`: the elites' MSE if they were chosen now (as [`best_members`] chooses them).
     fn best_k(&mut self, mean: &[f32], reference: &[f32], e: usize, k: usize) -> f64 {
         member_mse_into(mean, reference, e, &mut self.mse);
-        let (mse, ranked) = (&self.mse, &mut self.ranked);
-        ranked.clear();
-        ranked.extend(0..mse.len());
-        // Ties by index: the order of [`best_members`]' stable sort, without its buffer.
-        ranked.sort_unstable_by(|&a, &b| mse[a].total_cmp(&mse[b]).then(a.cmp(&b)));
-        ranked.truncate(k.min(mse.len()));
-        ranked.sort_unstable();
-        super::dynamics::elite_mean(ranked, mse)
+        best_members_into(&self.mse, k, &mut self.ranked);
+        super::dynamics::elite_mean(&self.ranked, &self.mse)
     }
 }
 
@@ -523,11 +517,18 @@ fn holdout_member_mse(model: &DynamicsModel, rows: &Rows) -> Result<Vec<f64>, St
 
 /// The `k` members of lowest MSE, ascending by index.
 fn best_members(mse: &[f64], k: usize) -> Vec<usize> {
-    let mut ranked: Vec<usize> = (0..mse.len()).collect();
-    ranked.sort_by(|&a, &b| mse[a].total_cmp(&mse[b]));
-    let mut out = ranked[..k.min(mse.len())].to_vec();
-    out.sort_unstable();
+    let mut out = Vec::new();
+    best_members_into(mse, k, &mut out);
     out
+}
+
+/// [`best_members`] into `out` (cleared first; ties go to the lower index).
+fn best_members_into(mse: &[f64], k: usize, out: &mut Vec<usize>) {
+    out.clear();
+    out.extend(0..mse.len());
+    out.sort_unstable_by(|&a, &b| mse[a].total_cmp(&mse[b]).then(a.cmp(&b)));
+    out.truncate(k.min(mse.len()));
+    out.sort_unstable();
 }
 
 /// Buffers of [`evaluate`], sized on first use and reused by every later step, so that stage 2's
