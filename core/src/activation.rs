@@ -1,6 +1,7 @@
 //! Element-wise activations and the scalar functions the shell shares with the core
-//! (softplus, SiLU), so that training and deployment evaluate the same math. Sigmoid and SiLU use
-//! a branch-free `exp` ([`sigmoid`]) that vectorises; softplus and tanh use `libm`.
+//! (softplus, SiLU), so that training and deployment evaluate the same math. Sigmoid, SiLU and
+//! softplus use a branch-free `exp` (and softplus a branch-free `log1p`) that vectorise; tanh uses
+//! `libm`.
 
 /// Activation applied after a dense layer. The numeric code is the byte stored in the weight blob
 /// (see [`crate::weights::format`]); codes are stable across format versions.
@@ -113,12 +114,47 @@ pub fn silu(x: f32) -> f32 {
     x * sigmoid(x)
 }
 
+/// `ln(1 + y)` for `y ∈ [0, 1]`, ≈1 ulp, branch-free. `u = 1 + y` is split as `2^e·m` with
+/// `m ∈ [√½, √2)`, `ln m` comes from the Cephes `logf` minimax polynomial in `f = m − 1` (Moshier,
+/// Cephes Math Library, `logf.c`), and the part of `y` that rounding `1 + y` lost,
+/// `(y − (u − 1)) / u`, is added back (exact for `y` below 2⁻²⁴, where `u = 1`).
+#[inline(always)]
+fn log1p_unit(y: f32) -> f32 {
+    // ln 2 split so that e·LN2_HI is exact (Cephes `logf.c`)
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let u = 1.0 + y;
+    let bits = u.to_bits();
+    // u ∈ [1, 2]: biased exponent 127 or 128, m ∈ [1, 2)
+    let e = (bits >> 23) as f32 - 127.0;
+    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    let high = m > core::f32::consts::SQRT_2;
+    let (m, e) = if high { (0.5 * m, e + 1.0) } else { (m, e) };
+    let f = m - 1.0;
+    let z = f * f;
+    let mut p = 7.037_683_6e-2_f32;
+    p = p * f - 1.151_461e-1;
+    p = p * f + 1.167_699_9e-1;
+    p = p * f - 1.242_014_1e-1;
+    p = p * f + 1.424_932_3e-1;
+    p = p * f - 1.666_805_8e-1;
+    p = p * f + 2.000_071_5e-1;
+    p = p * f - 2.499_999_4e-1;
+    p = p * f + 3.333_333e-1;
+    let r = p * f * z + e * LN2_LO - 0.5 * z;
+    let ln_u = f + r + e * LN2_HI;
+    // u − 1 is exact (Sterbenz), so is y − (u − 1)
+    ln_u + (y - (u - 1.0)) / u
+}
+
 /// Numerically stable softplus `ln(1 + e^x) = max(x, 0) + ln(1 + e^{−|x|})`; never overflows and
-/// keeps full precision for very negative `x` (where it equals `e^x`).
-#[inline]
+/// keeps full precision for very negative `x` (where it equals `e^x`, down to `e^{−87}`: below
+/// that it returns `e^{−87}` ≈ 1.6e-38). Branch-free (the clamped `exp` above and
+/// [`log1p_unit`]), so slice loops over it vectorise and mixed signs cost no mispredictions.
+#[inline(always)]
 pub fn softplus(x: f32) -> f32 {
     let m = if x > 0.0 { x } else { 0.0 };
-    m + libm::log1pf(libm::expf(-libm::fabsf(x)))
+    m + log1p_unit(exp_clamped(-x.abs()))
 }
 
 /// [`softplus`] in f64 (used by reference paths and the tanh squash correction).
@@ -152,6 +188,32 @@ mod tests {
         let tiny = softplus(-50.0);
         assert!(tiny > 0.0 && (tiny - libm::expf(-50.0)).abs() / tiny < 1e-5);
         assert!(softplus(1e30).is_finite());
+    }
+
+    #[test]
+    fn softplus_is_within_a_few_ulp_of_the_exact_value() {
+        let mut worst = 0.0f64;
+        for i in -170_000..=170_000 {
+            let x = i as f32 * 5e-4;
+            let exact = softplus_f64(f64::from(x));
+            let got = f64::from(softplus(x));
+            worst = worst.max((got - exact).abs() / exact);
+        }
+        // f32 ulp = 2^-23 ≈ 1.2e-7 relative.
+        assert!(worst < 2.5e-7, "worst relative error {worst:e}");
+        // both sides of the split at √2, and the rounding of 1 + y for tiny y
+        for x in [-0.881_373_6f32, -0.881_373_5, -16.0, -17.0, -30.0, -86.0] {
+            let exact = softplus_f64(f64::from(x));
+            let got = f64::from(softplus(x));
+            assert!(
+                (got - exact).abs() / exact < 3.6e-7,
+                "{x}: {got} vs {exact}"
+            );
+        }
+        assert!(softplus(f32::NAN).is_nan());
+        assert_eq!(softplus(f32::INFINITY), f32::INFINITY);
+        assert!(softplus(f32::NEG_INFINITY) < 2e-38);
+        assert_eq!(softplus(20.0), 20.0);
     }
 
     #[test]

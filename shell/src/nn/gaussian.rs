@@ -94,21 +94,18 @@ impl GaussianHead {
         self.bounds
     }
 
-    /// The bounds `(max, min)` that apply to member `e`, dimension `d`.
+    /// The bounds that apply to member `e`, from the parameters' values.
     #[inline]
-    fn bounds_at<T: Scalar>(&self, params: &Params<T>, e: usize, d: usize) -> (T, T) {
-        self.bounds_in(params.values(), e, d)
-    }
-
-    /// [`GaussianHead::bounds_at`] from the parameters' values alone.
-    #[inline]
-    fn bounds_in<T: Scalar>(&self, values: &[T], e: usize, d: usize) -> (T, T) {
+    fn member_bounds<'v, T: Scalar>(&self, values: &'v [T], e: usize) -> MemberBounds<'v, T> {
         match self.bounds {
-            LogvarBounds::Learnable { max, min } => (
-                values[max.member_range(e)][d],
-                values[min.member_range(e)][d],
-            ),
-            LogvarBounds::Fixed { max, min } => (T::from_f64(max), T::from_f64(min)),
+            LogvarBounds::Learnable { max, min } => MemberBounds::PerDim {
+                max: &values[max.member_range(e)],
+                min: &values[min.member_range(e)],
+            },
+            LogvarBounds::Fixed { max, min } => MemberBounds::Same {
+                max: T::from_f64(max),
+                min: T::from_f64(min),
+            },
         }
     }
 
@@ -170,17 +167,31 @@ impl GaussianHead {
             raw.len() == 2 * mean.len() && mean.len() == logvar.len(),
             "head member shapes"
         );
+        let bounds = self.member_bounds(params.values(), member);
         for (raw_row, (m_row, l_row)) in raw.chunks_exact(d2).zip(
             mean.chunks_exact_mut(self.dim)
                 .zip(logvar.chunks_exact_mut(self.dim)),
         ) {
-            for d in 0..self.dim {
-                m_row[d] = match self.squash {
-                    MeanSquash::Identity => raw_row[d],
-                    MeanSquash::Tanh => raw_row[d].tanh(),
-                };
-                let (hi, lo) = self.bounds_at(params, member, d);
-                l_row[d] = T::soft_bound_logvar(raw_row[self.dim + d], hi, lo);
+            let (raw_mean, raw_lv) = raw_row.split_at(self.dim);
+            match self.squash {
+                MeanSquash::Identity => m_row.copy_from_slice(raw_mean),
+                MeanSquash::Tanh => m_row
+                    .iter_mut()
+                    .zip(raw_mean)
+                    .for_each(|(m, &r)| *m = r.tanh()),
+            }
+            // one slice loop per row, over branch-free math: it vectorises
+            match bounds {
+                MemberBounds::PerDim { max, min } => {
+                    for (((l, &r), &hi), &lo) in l_row.iter_mut().zip(raw_lv).zip(max).zip(min) {
+                        *l = T::soft_bound_logvar(r, hi, lo);
+                    }
+                }
+                MemberBounds::Same { max, min } => {
+                    for (l, &r) in l_row.iter_mut().zip(raw_lv) {
+                        *l = T::soft_bound_logvar(r, max, min);
+                    }
+                }
             }
         }
     }
@@ -265,25 +276,53 @@ impl GaussianHead {
         draw: &mut [T],
         mut bound_grads: Option<(&mut [T], &mut [T])>,
     ) {
-        let d2 = 2 * self.dim;
-        for row in 0..grad_mean.len() / self.dim.max(1) {
-            let raw_row = &raw[row * d2..(row + 1) * d2];
-            for d in 0..self.dim {
-                let i = row * self.dim + d;
-                draw[row * d2 + d] = match self.squash {
-                    MeanSquash::Identity => grad_mean[i],
-                    MeanSquash::Tanh => {
-                        let t = raw_row[d].tanh();
-                        grad_mean[i] * (T::ONE - t * t)
+        let (dim, d2) = (self.dim, 2 * self.dim);
+        let bounds = self.member_bounds(values, member);
+        for (((raw_row, draw_row), gm_row), gl_row) in raw
+            .chunks_exact(d2)
+            .zip(draw.chunks_exact_mut(d2))
+            .zip(grad_mean.chunks_exact(dim))
+            .zip(grad_logvar.chunks_exact(dim))
+        {
+            let (raw_mean, raw_lv) = raw_row.split_at(dim);
+            let (draw_mean, draw_lv) = draw_row.split_at_mut(dim);
+            match self.squash {
+                MeanSquash::Identity => draw_mean.copy_from_slice(gm_row),
+                MeanSquash::Tanh => {
+                    for ((dm, &r), &g) in draw_mean.iter_mut().zip(raw_mean).zip(gm_row) {
+                        let t = r.tanh();
+                        *dm = g * (T::ONE - t * t);
                     }
-                };
-                let (hi, lo) = self.bounds_in(values, member, d);
-                let (d_raw, d_max, d_min) = bound_logvar_grad(raw_row[self.dim + d], hi, lo);
-                let g = grad_logvar[i];
-                draw[row * d2 + self.dim + d] = g * d_raw;
-                if let Some((gmax, gmin)) = bound_grads.as_mut() {
-                    gmax[d] += g * d_max;
-                    gmin[d] += g * d_min;
+                }
+            }
+            match (bounds, bound_grads.as_mut()) {
+                (MemberBounds::PerDim { max, min }, Some((gmax, gmin))) => {
+                    let grads = gmax.iter_mut().zip(gmin.iter_mut());
+                    let bounds = max.iter().zip(min);
+                    for ((((dl, &r), &g), (&hi, &lo)), (gx, gn)) in draw_lv
+                        .iter_mut()
+                        .zip(raw_lv)
+                        .zip(gl_row)
+                        .zip(bounds)
+                        .zip(grads)
+                    {
+                        let (d_raw, d_max, d_min) = bound_logvar_grad(r, hi, lo);
+                        *dl = g * d_raw;
+                        *gx += g * d_max;
+                        *gn += g * d_min;
+                    }
+                }
+                (MemberBounds::PerDim { max, min }, None) => {
+                    for ((((dl, &r), &g), &hi), &lo) in
+                        draw_lv.iter_mut().zip(raw_lv).zip(gl_row).zip(max).zip(min)
+                    {
+                        *dl = g * bound_logvar_grad(r, hi, lo).0;
+                    }
+                }
+                (MemberBounds::Same { max, min }, _) => {
+                    for ((dl, &r), &g) in draw_lv.iter_mut().zip(raw_lv).zip(gl_row) {
+                        *dl = g * bound_logvar_grad(r, max, min).0;
+                    }
                 }
             }
         }
@@ -313,6 +352,13 @@ fn bound_logvar_grad<T: Scalar>(raw: T, max: T, min: T) -> (T, T, T) {
     let s_a = a.sigmoid();
     let s_b = (upper - min).sigmoid();
     (s_b * s_a, s_b * (T::ONE - s_a), T::ONE - s_b)
+}
+
+/// One member's log-variance bounds: a value per dimension (learnable) or one pair for all.
+#[derive(Clone, Copy)]
+enum MemberBounds<'v, T> {
+    PerDim { max: &'v [T], min: &'v [T] },
+    Same { max: T, min: T },
 }
 
 #[cfg(test)]
