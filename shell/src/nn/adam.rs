@@ -147,6 +147,26 @@ impl<T: Scalar> Adam<T> {
     /// [`Adam::step`] with the element-wise update spread over `gemm`'s threads
     /// ([`for_each_block`]); the result is the same bit for bit.
     pub fn step_on(&mut self, params: &mut Params<T>, gemm: &dyn Gemm<T>) -> Result<f64, NnError> {
+        self.step_measuring(params, gemm, true)
+    }
+
+    /// [`Adam::step_on`] for a caller that does not read the gradient norm (the ensemble's
+    /// training step): without clipping the norm is then not computed at all, a pass over every
+    /// gradient saved; the update is the same bit for bit.
+    pub fn step_on_ignoring_norm(
+        &mut self,
+        params: &mut Params<T>,
+        gemm: &dyn Gemm<T>,
+    ) -> Result<(), NnError> {
+        self.step_measuring(params, gemm, false).map(drop)
+    }
+
+    fn step_measuring(
+        &mut self,
+        params: &mut Params<T>,
+        gemm: &dyn Gemm<T>,
+        want_norm: bool,
+    ) -> Result<f64, NnError> {
         if params.len() != self.state.m.len() {
             return Err(NnError::Layout(
                 "optimizer built for another parameter store",
@@ -215,7 +235,9 @@ impl<T: Scalar> Adam<T> {
                 AdamKernel { decay, ..k }.run(theta, &grads[range], m, v);
             }
         };
-        if beside {
+        if beside && !want_norm {
+            for_each_block(gemm, grads.len(), &update);
+        } else if beside {
             let norm_bits = AtomicU64::new(0);
             let lead = || norm_bits.store(sum_squares(grads).sqrt().to_bits(), Ordering::Relaxed);
             if for_each_block_with_lead(gemm, grads.len(), &lead, &update) {
@@ -346,6 +368,36 @@ mod tests {
         assert_eq!(norm, 5.0);
         let g = p.grad(w);
         assert!((g[0] - 0.6).abs() < 1e-6 && (g[1] - 0.8).abs() < 1e-6);
+    }
+
+    /// Skipping the norm leaves the update's bits alone, with and without clipping, on one
+    /// thread and on the pool.
+    #[test]
+    fn ignoring_the_norm_gives_the_same_update() {
+        let pool = crate::nn::backend::default_f32(2).unwrap();
+        let reference = crate::nn::backend::ReferenceGemm;
+        for clip in [None, Some(0.5)] {
+            let mut p = Params::<f32>::new(1);
+            let w = p.add_tensor("w", 40_000, 1e-4);
+            let mut q = p.clone();
+            let cfg = AdamConfig {
+                max_grad_norm: clip,
+                ..AdamConfig::with_lr(1e-3)
+            };
+            let (mut a, mut b) = (Adam::new(cfg, &p), Adam::new(cfg, &q));
+            for step in 0..3 {
+                let g: Vec<f32> = (0..40_000)
+                    .map(|i| ((i * (step + 3)) as f32).sin())
+                    .collect();
+                p.grad_mut(w).copy_from_slice(&g);
+                q.grad_mut(w).copy_from_slice(&g);
+                let gemm: &dyn Gemm<f32> = if step == 1 { &*pool } else { &reference };
+                let norm = a.step_on(&mut p, gemm).unwrap();
+                assert!(norm > 0.0);
+                b.step_on_ignoring_norm(&mut q, gemm).unwrap();
+                assert_eq!(p.values(), q.values(), "clip {clip:?}, step {step}");
+            }
+        }
     }
 
     /// Snapshot (parameters + optimizer state) and restore resume training exactly.

@@ -297,7 +297,7 @@ impl<T: Scalar> GaussianEnsemble<T> {
         ws.grad_mean = gm;
         ws.grad_logvar = gl;
         result?;
-        adam.step_on(self.params_mut(), &*gemm)?;
+        adam.step_on_ignoring_norm(self.params_mut(), &*gemm)?;
         Ok(NllStats {
             nll,
             bound_penalty,
