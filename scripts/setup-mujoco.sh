@@ -11,10 +11,21 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 deps="$root/.deps"
 wheels="$deps/wheels"
 
-# Pinned wheels. The mujoco wheel is CPython-3.11 / manylinux_2_28 x86_64; pip is told exactly that
-# platform, so the same file is fetched whatever Python runs this script.
-MUJOCO_WHEEL="mujoco-3.17.0-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl"
-MUJOCO_SHA256="d66928d86a2d1b601bbaa4dc11db50214d17d5301bb8afd84721313b67ff0874"
+# Pinned wheels. The mujoco wheel is CPython-3.11 / manylinux_2_28 for this machine's architecture
+# (`uname -m`; DEMBPO_MUJOCO_ARCH=x86_64|aarch64 picks another, for a cross build); pip is told
+# exactly that platform, so the same file is fetched whatever Python runs this script.
+arch="${DEMBPO_MUJOCO_ARCH:-$(uname -m)}"
+case "$arch" in
+  x86_64)
+    MUJOCO_SHA256="d66928d86a2d1b601bbaa4dc11db50214d17d5301bb8afd84721313b67ff0874" ;;
+  aarch64 | arm64)
+    arch=aarch64
+    MUJOCO_SHA256="91a70ed9979c383ff1f5c03f25cc2e1280a8254c1a8e558d5dd7f4184f01efc9" ;;
+  *)
+    echo "setup-mujoco: no pinned MuJoCo 3.17.0 wheel for the architecture '$arch' (x86_64 and aarch64 have one); set DEMBPO_MUJOCO_ARCH to one of them for a cross build" >&2
+    exit 1 ;;
+esac
+MUJOCO_WHEEL="mujoco-3.17.0-cp311-cp311-manylinux_2_27_${arch}.manylinux_2_28_${arch}.whl"
 GYM_WHEEL="gymnasium-1.4.0-py3-none-any.whl"
 GYM_SHA256="1cb947c59e7c72d8eabb2c2274c00cd20948e69f8452a9ef4092223be24fdf0e"
 LIB="libmujoco.so.3.17.0"
@@ -57,7 +68,7 @@ fetch() { # wheel-file sha256 pip-args...
 }
 
 fetch "$MUJOCO_WHEEL" "$MUJOCO_SHA256" --only-binary=:all: --python-version 3.11 \
-  --implementation cp --abi cp311 --platform manylinux_2_28_x86_64 "mujoco==3.17.0"
+  --implementation cp --abi cp311 --platform "manylinux_2_28_${arch}" "mujoco==3.17.0"
 fetch "$GYM_WHEEL" "$GYM_SHA256" --only-binary=:all: "gymnasium==1.4.0"
 
 rm -rf "$deps/mujoco" "$deps/gymnasium"

@@ -2,6 +2,15 @@
 //! fixtures/envs/make_env_fixtures.py with Gymnasium 1.4.0 + mujoco 3.17.0) and compares
 //! observations, rewards and reward components within 1e-8 (absolute or relative) and the
 //! terminated flags exactly.
+//!
+//! The fixtures were made on x86-64, where dembpo links the same `libmujoco.so` as Gymnasium's
+//! wheel, so there every step of every trajectory is compared. On another architecture MuJoCo's
+//! own build rounds differently, and in the chaotic models the difference grows step by step: on
+//! aarch64 (MuJoCo 3.17.0's aarch64 wheel, under qemu) Hopper, Walker2d and InvertedPendulum still
+//! agree to 1e-12 after 300 steps, but HalfCheetah, Ant, InvertedDoublePendulum and Humanoid first
+//! exceed 1e-8 between steps 30 and 247. There the first [`PORTABLE_STEPS`] steps of each
+//! trajectory are compared, where a difference of meaning (a reward term, the observation's
+//! layout, a termination rule) shows at once and rounding has not yet grown.
 
 use std::path::{Path, PathBuf};
 
@@ -9,6 +18,18 @@ use dembpo::env::replay::{read_numeric_csv, replay};
 use dembpo::env::{ENV_IDS, RewardComponents};
 
 const TOL: f64 = 1e-8;
+
+/// Steps compared per trajectory away from x86-64 (the module notes).
+const PORTABLE_STEPS: usize = 20;
+
+/// How many steps of each trajectory this architecture compares.
+fn steps_compared(len: usize) -> usize {
+    if cfg!(target_arch = "x86_64") {
+        len
+    } else {
+        len.min(PORTABLE_STEPS)
+    }
+}
 
 fn close(a: f64, b: f64) -> bool {
     let d = (a - b).abs();
@@ -61,7 +82,8 @@ fn check_trajectory(env_id: &str, dir: &Path) -> usize {
             penalty_cols.push(k);
         }
     }
-    for (i, (got, want)) in rows.iter().zip(&expected).enumerate() {
+    let compared = steps_compared(rows.len());
+    for (i, (got, want)) in rows.iter().zip(&expected).take(compared).enumerate() {
         let ctx = format!("{} step {i}", dir.display());
         assert_eq!(got.step as f64, want[0], "{ctx}: step index");
         assert!(
@@ -91,7 +113,7 @@ fn check_trajectory(env_id: &str, dir: &Path) -> usize {
             assert!(close(got.components.other, want_other), "{ctx}: penalties");
         }
     }
-    checked + rows.len()
+    checked + compared
 }
 
 #[test]

@@ -132,3 +132,24 @@ fn missing_model_file_is_a_clear_error() {
     );
     dembpo::env::sim::check_mujoco_version().expect("the linked libmujoco is 3.17.0");
 }
+
+#[test]
+fn an_architecture_without_a_pinned_wheel_is_a_clear_error() {
+    let dir = scratch("arch", false);
+    let o = Command::new("bash")
+        .arg(dir.join("scripts/setup-mujoco.sh"))
+        .env("DEMBPO_MUJOCO_ARCH", "riscv64")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(
+        stderr(&o).trim_end(),
+        "setup-mujoco: no pinned MuJoCo 3.17.0 wheel for the architecture 'riscv64' (x86_64 and \
+         aarch64 have one); set DEMBPO_MUJOCO_ARCH to one of them for a cross build"
+    );
+    assert!(
+        !dir.join(".deps").exists(),
+        "nothing is fetched or unpacked"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -273,7 +273,9 @@ unsafe fn pack_a_block(pr: &Problem, rows: Range<usize>, mr: usize) {
 }
 
 /// `micro::<M, H>(pr, t)` for the tile's row count `mr` (a `match` over the row counts a kernel
-/// has tiles for, 1 being the last arm), so that each kernel writes its list once.
+/// has tiles for, 1 being the last arm), so that each kernel writes its list once. Only the x86-64
+/// kernels have tiles of their own.
+#[cfg(target_arch = "x86_64")]
 macro_rules! by_rows {
     ($micro:ident::<_, $h:literal>($pr:expr, $t:expr), $mr:expr, [$($m:literal),+]) => {
         match $mr {
@@ -282,9 +284,12 @@ macro_rules! by_rows {
         }
     };
 }
+#[cfg(target_arch = "x86_64")]
 pub(crate) use by_rows;
 
-/// [`Kernel::dot`] for a kernel: [`dot_lanes`] compiled with the kernel's target features.
+/// [`Kernel::dot`] for a kernel: [`dot_lanes`] compiled with the kernel's target features (the
+/// x86-64 kernels; the portable one calls [`dot_lanes`] as it is).
+#[cfg(target_arch = "x86_64")]
 macro_rules! dot_with_features {
     ($features:literal) => {
         unsafe fn dot(x: &[f32], y: &[f32]) -> f32 {
@@ -297,6 +302,7 @@ macro_rules! dot_with_features {
         }
     };
 }
+#[cfg(target_arch = "x86_64")]
 pub(crate) use dot_with_features;
 
 /// `Σ x·y` in 16 lanes, then the lanes in order, then the tail: one summation order that the
