@@ -11,7 +11,7 @@
 # qemu-user-static, and adds them when they are missing (apt-get as root). It works in a scratch
 # worktree of HEAD with this checkout's uncommitted changes applied, with its own .deps (MuJoCo's
 # aarch64 wheel, from scripts/setup-mujoco.sh) and target folder, so the checkout's x86-64 set-up
-# is left alone. Under qemu it takes 20-30 minutes on 2 cores.
+# is left alone. Under qemu it took 27 min (1 595 s) on a 2-core AMD EPYC beside niced runs.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 target=aarch64-unknown-linux-gnu
