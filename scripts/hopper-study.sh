@@ -43,6 +43,7 @@ bin="$src/target/release/dembpo"
 if [[ ! -x "$bin" ]]; then
   echo "==> building the study's binary (commit ${commit:0:12}) in $src"
   if [[ ! -d "$src" ]]; then
+    git -C "$root" worktree prune # a worktree whose folder went with an earlier RUNS_ROOT
     git -C "$root" worktree add --detach "$src" "$commit"
   fi
   (cd "$src" && scripts/setup-mujoco.sh && cargo build --release --locked -p dembpo)
