@@ -11,6 +11,8 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 deps="$root/.deps"
 wheels="$deps/wheels"
 
+die() { echo "setup-mujoco: $*" >&2; exit 1; }
+
 # Pinned wheels. The mujoco wheel is CPython-3.11 / manylinux_2_28 for this machine's architecture
 # (`uname -m`; DEMBPO_MUJOCO_ARCH=x86_64|aarch64 picks another, for a cross build); pip is told
 # exactly that platform, so the same file is fetched whatever Python runs this script.
@@ -22,8 +24,7 @@ case "$arch" in
     arch=aarch64
     MUJOCO_SHA256="91a70ed9979c383ff1f5c03f25cc2e1280a8254c1a8e558d5dd7f4184f01efc9" ;;
   *)
-    echo "setup-mujoco: no pinned MuJoCo 3.17.0 wheel for the architecture '$arch' (x86_64 and aarch64 have one); set DEMBPO_MUJOCO_ARCH to one of them for a cross build" >&2
-    exit 1 ;;
+    die "no pinned MuJoCo 3.17.0 wheel for the architecture '$arch' (x86_64 and aarch64 have one); set DEMBPO_MUJOCO_ARCH to one of them for a cross build" ;;
 esac
 MUJOCO_WHEEL="mujoco-3.17.0-cp311-cp311-manylinux_2_27_${arch}.manylinux_2_28_${arch}.whl"
 GYM_WHEEL="gymnasium-1.4.0-py3-none-any.whl"
@@ -32,8 +33,6 @@ LIB="libmujoco.so.3.17.0"
 
 stamp="$deps/.stamp"
 want_stamp="$MUJOCO_SHA256 $GYM_SHA256 v1"
-
-die() { echo "setup-mujoco: $*" >&2; exit 1; }
 
 complete() {
   [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want_stamp" ] \
