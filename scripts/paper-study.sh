@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Issue 19's runs on Hopper-v5, started or resumed; run it again after any stop and it continues
-# every run from its newest checkpoint:
+# Issue 19's runs, on Hopper-v5 and then Walker2d-v5, started or resumed; run it again after any
+# stop and it continues every run from its newest checkpoint:
 #
-#   scripts/hopper-study.sh [RUNS_ROOT]        (default /work/runs; keep it outside the checkout)
+#   scripts/paper-study.sh [RUNS_ROOT]         (default /work/runs; keep it outside the checkout)
 #
 # Phases, one after the other, each a `dembpo experiment` with one GEMM thread per run, niced,
 # evaluation every 1 000 steps (the preset) and a checkpoint every 5 000:
@@ -10,9 +10,14 @@
 #   2. dembpo, bmpo and sac, seeds 0-2, to 100 000, two at once → RUNS_ROOT/compare-Hopper-v5-rest
 #   3. dembpo-forward-only, seeds 0-2, to 100 000              → RUNS_ROOT/ablation-Hopper-v5
 #   4. sac, seed 0, to 300 000 (the paper's longer budget)     → RUNS_ROOT/sac-Hopper-v5-300k
+#   5. the ablation on Walker2d-v5 (mbpo, dembpo-no-constraint, dembpo-forward-only, dembpo),
+#      seeds 0-1, to 50 000                                   → RUNS_ROOT/ablation-Walker2d-v5
+#   6. the weighting study on Walker2d-v5, constant λ = 0.5 and inverted λ, seeds 0-1, to 50 000
+#      → RUNS_ROOT/weighting-Walker2d-v5; its third curve, λ decay, is phase 5's dembpo runs
+#      (`--lambda decay` is dembpo's default, so those runs are the same configuration)
 #
 # Every phase runs one frozen binary, so a run resumed in a later session continues byte for byte:
-# the first start records this checkout's commit in RUNS_ROOT/hopper-study.commit and builds it in
+# the first start records this checkout's commit in RUNS_ROOT/paper-study.commit and builds it in
 # the worktree RUNS_ROOT/src-<commit>; later starts use that build, and rebuild it (same commit)
 # when the folder is gone. If RUNS_ROOT itself is gone, the study starts again from the commit
 # checked out now. Stop it with SIGTERM to its process group (`kill -TERM -<pgid>`): the runs
@@ -29,7 +34,11 @@ esac
 mkdir -p "$runs"
 runs="$(cd "$runs" && pwd)"
 
-record="$runs/hopper-study.commit"
+record="$runs/paper-study.commit"
+# the record's name while the study was scripts/hopper-study.sh (Hopper only)
+if [[ ! -f "$record" && -f "$runs/hopper-study.commit" ]]; then
+  mv "$runs/hopper-study.commit" "$record"
+fi
 if [[ ! -f "$record" ]]; then
   if [[ -n "$(git -C "$root" status --porcelain --untracked-files=no)" ]]; then
     echo "error: the checkout has uncommitted changes; the study's binary must be a commit" >&2
@@ -62,4 +71,8 @@ study ablation --env Hopper-v5 --seeds 3 --steps 100000 --only dembpo-forward-on
   --out "$runs/ablation-Hopper-v5"
 study compare --env Hopper-v5 --seeds 1 --steps 300000 --only sac --jobs 1 \
   --out "$runs/sac-Hopper-v5-300k"
+study ablation --env Walker2d-v5 --seeds 2 --steps 50000 --jobs 2 \
+  --out "$runs/ablation-Walker2d-v5"
+study weighting --env Walker2d-v5 --seeds 2 --steps 50000 --only constant-0.5,inverted --jobs 2 \
+  --out "$runs/weighting-Walker2d-v5"
 echo "==> the study is complete ($(date -u +%FT%TZ)); collect it with scripts/collect-results.sh"
