@@ -62,7 +62,17 @@ fn component(c: &RewardComponents, key: &str) -> Option<f64> {
     })
 }
 
-fn check_trajectory(env_id: &str, dir: &Path) -> usize {
+/// What [`check_trajectory`] found in one fixture trajectory.
+struct Checked {
+    /// Gymnasium's steps in the fixture (all of them are replayed; the first
+    /// [`steps_compared`] are compared).
+    steps: usize,
+    /// Whether Gymnasium's episode terminated somewhere in it.
+    terminated: bool,
+}
+
+/// Replays one fixture trajectory and asserts it step by step against Gymnasium's.
+fn check_trajectory(env_id: &str, dir: &Path) -> Checked {
     let init = read_numeric_csv(&dir.join("init.csv")).unwrap().remove(0);
     let actions = read_numeric_csv(&dir.join("actions.csv")).unwrap();
     let expected = read_numeric_csv(&dir.join("expected.csv")).unwrap();
@@ -76,8 +86,15 @@ fn check_trajectory(env_id: &str, dir: &Path) -> usize {
     let info_path = dir.join("info.csv");
     let info_cols = header(&info_path);
     let info = read_numeric_csv(&info_path).unwrap();
-    let (mut penalty_cols, mut checked) = (Vec::new(), 0);
+    let mut penalty_cols = Vec::new();
     for (k, name) in info_cols.iter().enumerate() {
+        // every reward term Gymnasium reports is compared: a new or renamed one fails here
+        // rather than going unchecked
+        assert!(
+            !name.starts_with("reward_") || component(&RewardComponents::default(), name).is_some(),
+            "{}: info.csv's reward term {name} has no counterpart in dembpo's reward components",
+            dir.display()
+        );
         if name == "distance_penalty" || name == "velocity_penalty" {
             penalty_cols.push(k);
         }
@@ -105,7 +122,6 @@ fn check_trajectory(env_id: &str, dir: &Path) -> usize {
                     "{ctx}: {name} = {v} vs Gymnasium {}",
                     info[i][k]
                 );
-                checked += 1;
             }
         }
         if !penalty_cols.is_empty() {
@@ -113,7 +129,10 @@ fn check_trajectory(env_id: &str, dir: &Path) -> usize {
             assert!(close(got.components.other, want_other), "{ctx}: penalties");
         }
     }
-    checked + compared
+    Checked {
+        steps: expected.len(),
+        terminated: expected.iter().any(|r| r[2] != 0.0),
+    }
 }
 
 #[test]
@@ -129,14 +148,13 @@ fn every_environment_matches_gymnasium() {
         assert!(trajs.len() >= 3, "{id}: at least 3 fixture trajectories");
         let mut terminated_somewhere = false;
         for dir in &trajs {
-            check_trajectory(id, dir);
-            let expected = read_numeric_csv(&dir.join("expected.csv")).unwrap();
+            let checked = check_trajectory(id, dir);
             assert!(
-                expected.len() >= 300,
+                checked.steps >= 300,
                 "{}: at least 300 steps",
                 dir.display()
             );
-            terminated_somewhere |= expected.iter().any(|r| r[2] != 0.0);
+            terminated_somewhere |= checked.terminated;
         }
         if id != "HalfCheetah-v5" {
             assert!(
