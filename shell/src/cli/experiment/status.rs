@@ -126,12 +126,19 @@ fn last_line(path: &Path, keep: impl Fn(&str) -> bool) -> Option<String> {
         .map(|l| l.trim().to_string())
 }
 
+/// Whether `line` is dembpo's notice of a run stopped by a signal after writing its checkpoint
+/// ([`dembpo::rl::TrainError::Interrupted`]), as the CLI prints it: after the context of the
+/// command (`training mbpo on Hopper-v5: interrupted by SIGTERM at step 1500; …`).
+fn is_interruption(line: &str) -> bool {
+    line.starts_with("interrupted by ") || line.contains(": interrupted by ")
+}
+
 /// How a run that is no longer running and not done ended, from its log.
 fn ended(dir: &Path) -> State {
     let log = log_path(dir);
     // dembpo's last word: an error, or the interruption notice
     match last_line(&log, |l| !l.is_empty() && !l.starts_with("== ")) {
-        Some(l) if l.starts_with("interrupted by ") => State::Interrupted,
+        Some(l) if is_interruption(&l) => State::Interrupted,
         Some(l) if l.starts_with("error: ") => State::Failed(l),
         _ => State::Failed(format!("it ended without finishing; see {}", log.display())),
     }
@@ -321,4 +328,38 @@ fn collect(dir: &Path) -> anyhow::Result<()> {
         );
     }
     report(dir, &plan).with_context(|| format!("writing the plots of {}", dir.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The notice as `dembpo train` prints it (`main.rs`: the error chain on one line, no
+    /// `error:` prefix), so that a requeued or stopped run reads as interrupted, not failed.
+    #[test]
+    fn the_cli_s_interruption_notice_reads_as_interrupted() {
+        let err = anyhow::Error::new(dembpo::rl::TrainError::Interrupted {
+            signal: 15,
+            step: 1500,
+            checkpoint: PathBuf::from("run/checkpoints/step-000000001500.ckpt"),
+            run: PathBuf::from("run"),
+        })
+        .context("training mbpo on InvertedPendulum-v5");
+        let line = crate::cli::one_line(&err);
+        assert!(is_interruption(&line), "{line}");
+        let dir = std::env::temp_dir().join(format!("dembpo-status-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let run = dir.join("seed0");
+        std::fs::write(
+            log_path(&run),
+            format!(
+                "== 2026-12-22T03:03:47Z mbpo/seed0: start 1\n{line}\n== dembpo exited with 143\n"
+            ),
+        )
+        .unwrap();
+        assert_eq!(ended(&run), State::Interrupted);
+        std::fs::write(log_path(&run), "error: training mbpo: the model diverged\n").unwrap();
+        assert!(matches!(ended(&run), State::Failed(_)));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
