@@ -160,8 +160,12 @@ fn statuses(runs: &[PlannedRun], subs: &[Submission], queued: Option<&[Queued]>)
                 if !r.dir.exists() {
                     State::Pending("not started".into())
                 } else {
+                    // ⚠ a local run resumed from a checkpoint prints nothing to its log until it
+                    // ends, so an interruption notice as the last line does not tell a stopped
+                    // run from one running again: both read as running, as before
                     match ended(&r.dir) {
                         State::Failed(why) if why.starts_with("it ended") => State::Running,
+                        State::Interrupted => State::Running,
                         s => s,
                     }
                 }
