@@ -144,6 +144,40 @@ fn interrupted_experiment_resumes_and_plots() {
             }
         }
     }
+    // `experiment status` of the stopped experiment: nothing reads as running any more (no
+    // process holds a run's lock), a run whose log ends in the interruption notice reads as
+    // interrupted, and the finished ones as done.
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args(["experiment", "status", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let status_out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{status_out}");
+    for v in ["mbpo", "sac"] {
+        for s in 0..2 {
+            let d = out.join(v).join(format!("seed{s}"));
+            let name = format!("{v}/seed{s}");
+            let row = status_out
+                .lines()
+                .find(|l| l.split_whitespace().next() == Some(name.as_str()))
+                .unwrap_or_else(|| panic!("no row for {name}:\n{status_out}"));
+            let state = row.split_whitespace().nth(1).unwrap();
+            let log = std::fs::read_to_string(d.with_extension("log")).unwrap_or_default();
+            let want = if d.join(".complete").is_file() {
+                "done"
+            } else if !d.exists() {
+                "pending"
+            } else if log.contains(": interrupted by ") {
+                "interrupted"
+            } else {
+                // stopped before its signal handlers were installed: it restarts below
+                "failed"
+            };
+            assert_eq!(state, want, "{name}: {row}\n{status_out}");
+        }
+    }
+    assert!(!status_out.contains("running"), "{status_out}");
+
     // Second invocation: the finished run is kept, the rest complete, plot and table appear.
     let o = experiment(&out).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);

@@ -15,6 +15,7 @@
 use std::fs::{self, File, OpenOptions, TryLockError};
 use std::io::{Read, Seek, Write};
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
@@ -106,27 +107,41 @@ fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> RunLock
     move |source| RunLockError::Io { what, path, source }
 }
 
-/// Takes the lock of an open lock file, or says who holds it.
+/// How long a writer keeps trying a held lock before it refuses. A probe
+/// ([`RunLock::is_held`], which `dembpo experiment status` runs on every run folder) holds the
+/// lock for microseconds; without this patience, a run resumed at that moment would be turned
+/// away as if another writer had the folder.
+const PATIENCE: Duration = Duration::from_secs(2);
+const RETRY_EVERY: Duration = Duration::from_millis(20);
+
+/// Takes the lock of an open lock file, trying again for [`PATIENCE`] while it is held, or says
+/// who holds it.
 fn try_lock(file: &mut File, dir: &Path, path: &Path) -> Result<(), RunLockError> {
-    match file.try_lock() {
-        Ok(()) => Ok(()),
-        Err(TryLockError::WouldBlock) => {
-            let mut text = String::new();
-            // a holder that has not written its name yet reads as empty
-            let _ = file.read_to_string(&mut text);
-            Err(RunLockError::Held {
-                dir: dir.to_path_buf(),
-                holder: Holder::parse(&text),
-            })
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        match file.try_lock() {
+            Ok(()) => return Ok(()),
+            Err(TryLockError::WouldBlock) if Instant::now() < deadline => {
+                std::thread::sleep(RETRY_EVERY);
+            }
+            Err(TryLockError::WouldBlock) => {
+                let mut text = String::new();
+                // a holder that has not written its name yet reads as empty
+                let _ = file.read_to_string(&mut text);
+                return Err(RunLockError::Held {
+                    dir: dir.to_path_buf(),
+                    holder: Holder::parse(&text),
+                });
+            }
+            Err(TryLockError::Error(e)) => return Err(io("cannot lock", path)(e)),
         }
-        Err(TryLockError::Error(e)) => Err(io("cannot lock", path)(e)),
     }
 }
 
 impl RunLock {
     /// Locks the existing folder `dir` for this process (creating the lock file if needed) and
     /// writes this process's PID and host into it; [`RunLockError::Held`] when another process
-    /// holds it.
+    /// holds it for longer than [`PATIENCE`].
     pub fn acquire(dir: &Path) -> Result<Self, RunLockError> {
         let path = dir.join(LOCK_FILE);
         let mut file = OpenOptions::new()
@@ -146,9 +161,10 @@ impl RunLock {
         Ok(Self { _file: file, path })
     }
 
-    /// Refuses when another process holds `dir`, without creating or changing anything. A
-    /// folder without a lock file is free, and so is one whose lock file cannot be opened (no
-    /// one can hold it through this path; [`RunLock::acquire`] says what is wrong).
+    /// Refuses when another process holds `dir` (for longer than [`PATIENCE`]), without creating
+    /// or changing anything. A folder without a lock file is free, and so is one whose lock file
+    /// cannot be opened (no one can hold it through this path; [`RunLock::acquire`] says what is
+    /// wrong).
     pub fn check_free(dir: &Path) -> Result<(), RunLockError> {
         let path = dir.join(LOCK_FILE);
         let Ok(mut file) = File::open(&path) else {
@@ -157,6 +173,22 @@ impl RunLock {
         try_lock(&mut file, dir, &path)?;
         // released when `file` closes
         Ok(())
+    }
+
+    /// Whether a process holds `dir` now, without waiting and without creating or changing
+    /// anything (the lock is taken and dropped at once when it is free). A folder without a lock
+    /// file, or whose lock file cannot be opened, is not held.
+    pub fn is_held(dir: &Path) -> Result<bool, RunLockError> {
+        let path = dir.join(LOCK_FILE);
+        let Ok(file) = File::open(&path) else {
+            return Ok(false);
+        };
+        match file.try_lock() {
+            // released when `file` closes
+            Ok(()) => Ok(false),
+            Err(TryLockError::WouldBlock) => Ok(true),
+            Err(TryLockError::Error(e)) => Err(io("cannot lock", &path)(e)),
+        }
     }
 
     /// The lock file.
@@ -213,12 +245,40 @@ mod tests {
             RunLock::check_free(&dir),
             Err(RunLockError::Held { .. })
         ));
+        assert!(RunLock::is_held(&dir).unwrap());
         // a refused writer leaves the holder's file as it was
         assert_eq!(fs::read_to_string(dir.join(LOCK_FILE)).unwrap(), text);
         drop(lock);
+        assert!(!RunLock::is_held(&dir).unwrap());
         RunLock::check_free(&dir).unwrap();
         let again = RunLock::acquire(&dir).unwrap();
         drop(again);
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    /// A writer that arrives while a probe holds the lock for a moment waits for it instead of
+    /// refusing: here the "probe" holds it for 300 ms, well within the writer's patience.
+    #[test]
+    fn a_writer_waits_out_a_momentary_holder() {
+        let dir = tmp("probe");
+        fs::create_dir_all(&dir).unwrap();
+        let probe = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(dir.join(LOCK_FILE))
+            .unwrap();
+        probe.try_lock().unwrap();
+        let release = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(300));
+            drop(probe);
+        });
+        let start = Instant::now();
+        let lock = RunLock::acquire(&dir).unwrap();
+        assert!(start.elapsed() >= Duration::from_millis(250));
+        release.join().unwrap();
+        drop(lock);
         let _ = fs::remove_dir_all(&dir);
     }
 

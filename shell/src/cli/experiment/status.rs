@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use dembpo::rl::run_dir;
+use dembpo::rl::{run_dir, run_lock};
 use dembpo::slurm::queue::{self, Queued};
 
 use super::plan::{ExperimentArgs, Plan, PlannedRun, log_path, planned_runs, report, study_name};
@@ -144,6 +144,25 @@ fn ended(dir: &Path) -> State {
     }
 }
 
+/// A run of a local experiment, from its folder's lock: a `dembpo train` holds `run.lock` for as
+/// long as it runs, and the kernel drops the lock however the process ends. The log alone cannot
+/// tell: a run resumed from a checkpoint writes nothing to it until it ends, so the last line of
+/// a running run can be the notice of its previous interruption.
+fn local_state(dir: &Path) -> State {
+    if !dir.exists() {
+        return State::Pending("not started".into());
+    }
+    if !dir.join(run_lock::LOCK_FILE).exists() {
+        // `dembpo train` creates the folder and then locks it: one is starting
+        return State::Running;
+    }
+    match run_lock::RunLock::is_held(dir) {
+        Ok(true) => State::Running,
+        Ok(false) => ended(dir),
+        Err(e) => State::Failed(format!("its lock cannot be read: {e}")),
+    }
+}
+
 fn statuses(runs: &[PlannedRun], subs: &[Submission], queued: Option<&[Queued]>) -> Vec<RunStatus> {
     runs.iter()
         .map(|r| {
@@ -157,18 +176,7 @@ fn statuses(runs: &[PlannedRun], subs: &[Submission], queued: Option<&[Queued]>)
                 State::Done
             } else if subs.is_empty() {
                 // a local experiment
-                if !r.dir.exists() {
-                    State::Pending("not started".into())
-                } else {
-                    // ⚠ a local run resumed from a checkpoint prints nothing to its log until it
-                    // ends, so an interruption notice as the last line does not tell a stopped
-                    // run from one running again: both read as running, as before
-                    match ended(&r.dir) {
-                        State::Failed(why) if why.starts_with("it ended") => State::Running,
-                        State::Interrupted => State::Running,
-                        s => s,
-                    }
-                }
+                local_state(&r.dir)
             } else if let Some(q) = in_queue {
                 if q.is_running() {
                     State::Running
@@ -364,6 +372,37 @@ mod tests {
         assert_eq!(ended(&run), State::Interrupted);
         std::fs::write(log_path(&run), "error: training mbpo: the model diverged\n").unwrap();
         assert!(matches!(ended(&run), State::Failed(_)));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A local run reads as running while a process holds its lock, whatever its log's last line
+    /// (a resumed run writes nothing until it ends), and by its log once the lock is free.
+    #[test]
+    fn a_local_run_s_state_follows_its_lock() {
+        let dir = std::env::temp_dir().join(format!("dembpo-local-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let run = dir.join("seed0");
+        assert_eq!(local_state(&run), State::Pending("not started".into()));
+        std::fs::create_dir_all(&run).unwrap();
+        // created, not yet locked
+        assert_eq!(local_state(&run), State::Running);
+        let notice = "training mbpo on Hopper-v5: interrupted by SIGTERM at step 1500; checkpoint run/checkpoints/step-000000001500.ckpt written; continue with: dembpo train --resume run";
+        std::fs::write(log_path(&run), format!("{notice}\n")).unwrap();
+        let lock = run_lock::RunLock::acquire(&run).unwrap();
+        assert_eq!(local_state(&run), State::Running, "a resumed run");
+        drop(lock);
+        assert_eq!(local_state(&run), State::Interrupted);
+        std::fs::write(log_path(&run), "error: training mbpo: the model diverged\n").unwrap();
+        assert_eq!(
+            local_state(&run),
+            State::Failed("error: training mbpo: the model diverged".into())
+        );
+        std::fs::write(log_path(&run), "").unwrap();
+        assert!(
+            matches!(local_state(&run), State::Failed(why) if why.starts_with("it ended without finishing")),
+            "a run killed without a word"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
