@@ -97,6 +97,15 @@ impl Persist for ModelPool {
     }
 }
 
+/// The forward and bidirectional modes' window after a round that stored `stored` transitions
+/// into a pool whose window held `held_before` before it, when MBPO sizes the pool for `nominal`
+/// this round (refs §1.3). MBPO's resize copies what the old pool held into the new one, so the
+/// pool holds at most what it held plus what the round stored, and never a transition the
+/// smaller pool had already dropped (the ring, sized for the longest horizon, still stores those).
+pub(super) fn window_after_resize(nominal: usize, held_before: usize, stored: usize) -> usize {
+    nominal.min(held_before.saturating_add(stored))
+}
+
 /// The transitions kept by the last rounds that `D_model` retains: the adaptive modes' window.
 #[derive(Default)]
 struct KeptWindow {
@@ -184,6 +193,65 @@ mod tests {
             w.push(10, &longer);
         }
         assert_eq!(w.push(10, &longer), 80);
+    }
+
+    /// The ring and its window hold what MBPO's reallocated pool holds, round after round,
+    /// while the nominal size grows and shrinks: MBPO's pool as a FIFO of the newest transitions
+    /// whose resize keeps what fits (dembpo keeps age order where MBPO's copy goes in storage
+    /// order, docs/design.md §1.1).
+    #[test]
+    fn the_window_follows_mbpo_s_reallocated_pool() {
+        use rand::{Rng, SeedableRng};
+        let dims = TransitionDims { obs: 1, act: 1 };
+        let largest = 40;
+        let mut ours = ModelPool::new(dims, largest);
+        let mut mbpo: VecDeque<u32> = VecDeque::new();
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);
+        let mut next_id = 0u32;
+        for round in 0..400 {
+            // the horizon mostly grows; now and then it falls back
+            let nominal = 4 * rng.random_range(1..=largest / 4);
+            let stored = rng.random_range(0..=nominal);
+            // MBPO: reallocate (keep the newest that fit), then the round's rollouts
+            while mbpo.len() > nominal {
+                mbpo.pop_front();
+            }
+            let ids: Vec<u32> = (0..stored as u32).map(|k| next_id + k).collect();
+            for &id in &ids {
+                mbpo.push_back(id);
+                if mbpo.len() > nominal {
+                    mbpo.pop_front();
+                }
+            }
+            // dembpo: the rollouts into the ring, then the window
+            let held_before = ours.pool().window_len();
+            for &id in &ids {
+                let x = [0.0f32];
+                ours.push(Transition {
+                    obs: &x,
+                    action: &x,
+                    reward: id as f32,
+                    next_obs: &x,
+                    terminated: false,
+                })
+                .unwrap();
+            }
+            next_id += stored as u32;
+            let window = window_after_resize(nominal, held_before, stored);
+            ours.set_window(window);
+            assert_eq!(ours.pool().window_len(), mbpo.len(), "round {round}");
+            // every visible transition, by drawing far more often than there are
+            let mut seen = std::collections::BTreeSet::new();
+            for _ in 0..if mbpo.is_empty() { 0 } else { 60 * largest } {
+                let i = ours.pool().sample_index(&mut rng);
+                seen.insert(ours.pool().get(i).reward as u32);
+            }
+            let want: std::collections::BTreeSet<u32> = mbpo.iter().copied().collect();
+            assert_eq!(
+                seen, want,
+                "round {round}: nominal {nominal}, stored {stored}"
+            );
+        }
     }
 
     #[test]

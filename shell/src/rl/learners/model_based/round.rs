@@ -11,7 +11,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::ModelBasedLearner;
 use super::errors::model_error;
-use super::model_pool::ModelPool;
+use super::model_pool::{ModelPool, window_after_resize};
 use super::policy::SacPolicy;
 use super::report::{RolloutReport, RoundReport, SplitSummary, Timing};
 use super::starts::model_pool_inputs;
@@ -135,14 +135,10 @@ impl ModelBasedLearner {
         let hb = self.backward_horizon.horizon(epoch32);
         let mode = self.cfg.mode(h, hb, epsilon, growth);
         let n = self.cfg.rollout_batch;
-        // NOTE: the pool is as large as this horizon needs (MBPO's reallocation): older
-        // imagined transitions beyond it are no longer drawn. The adaptive modes keep a
-        // varying number per start state, so their window is set after the rollouts from the
-        // transitions the last rounds actually kept.
-        let mut window = self.cfg.pool_window(h, hb)?;
-        if !self.cfg.rollout.is_adaptive() {
-            self.model_pool.set_window(window);
-        }
+        // NOTE: the pool is as large as this horizon needs (MBPO's reallocation), and both
+        // window rules are applied after the rollouts, from what they stored: see below.
+        let nominal = self.cfg.pool_window(h, hb)?;
+        let held_before = self.model_pool.pool().window_len();
         // NOTE: BMPO draws one value-weighted start set and runs both directions from it.
         let mut starts = self.uniform_starts(real, n);
         if self.cfg.rollout == RolloutKind::Bidirectional {
@@ -187,12 +183,16 @@ impl ModelBasedLearner {
         if let Some(e) = push_error {
             return Err(e.into());
         }
-        if self.cfg.rollout.is_adaptive() {
-            window = self
-                .model_pool
-                .window_after_round((counts[0] + counts[1]) as u64, &self.cfg);
-            self.model_pool.set_window(window);
-        }
+        let stored = counts[0] + counts[1];
+        let window = if self.cfg.rollout.is_adaptive() {
+            // a varying number per start state: the transitions the last rounds actually kept
+            self.model_pool.window_after_round(stored as u64, &self.cfg)
+        } else {
+            // ⚠ not simply `nominal`: a pool that grows with the horizon holds what it held plus
+            // this round's, never what the smaller pool had already dropped
+            window_after_resize(nominal, held_before, stored)
+        };
+        self.model_pool.set_window(window);
         // Interleaved per round in the pool; the FIFO bookkeeping only needs the counts.
         self.model_pool.record_round(counts[0], counts[1], window);
         let paths = self.round_buffers.paths();
