@@ -5,9 +5,10 @@
 #
 # RUNS_DIR is an experiment folder (<variant>/seed<k>/ run folders, as `dembpo experiment` writes
 # them, e.g. /work/runs/compare-Hopper-v5) or one run folder. Each run's config.toml, eval.csv,
-# progress.csv, model.csv and timing.csv go to results/STUDY/<variant>/seed<k>/ (never checkpoints
-# or weights); then `dembpo plot results/STUDY` writes results/STUDY/{results.md,curves.png} and
-# each run's model diagnostics, with the options given (e.g. --at 25000,50000,100000
+# progress.csv, model.csv, timing.csv and provenance.csv (those it has) go to
+# results/STUDY/<variant>/seed<k>/ (never checkpoints or weights); then `dembpo plot
+# results/STUDY` writes results/STUDY/{results.md,curves.png} and each run's model diagnostics,
+# with the options given (e.g. --at 25000,50000,100000
 # --thresholds 1000,2000,3000 --reference 3330 --reference-label "MBPO paper, 100k").
 # Run folders may be symbolic links (to pick and name runs from several places). Rerunning it
 # replaces the copies, so a study still running can be collected again later.
@@ -42,7 +43,7 @@ for run in "${runs[@]}"; do
   rel="${rel#/}"
   [[ -z "$rel" ]] && rel="$(basename "$run")"
   mkdir -p "$dest/$rel"
-  for f in config.toml eval.csv progress.csv model.csv timing.csv; do
+  for f in config.toml eval.csv progress.csv model.csv timing.csv provenance.csv; do
     if [[ -f "$run/$f" ]]; then
       cp "$run/$f" "$dest/$rel/$f"
     fi

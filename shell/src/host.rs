@@ -1,4 +1,5 @@
-//! Facts about the machine a run is on: its host name and the memory a new process can use.
+//! Facts about the machine a run is on: its host name, its CPU's model and the memory a new
+//! process can use.
 //!
 //! Available memory is the smallest of the kernel's estimate (`MemAvailable` in
 //! `/proc/meminfo`: free memory plus what can be reclaimed without swapping) and the room left
@@ -17,6 +18,22 @@ pub fn hostname() -> String {
         .filter(|s| !s.is_empty())
         .or_else(|| std::env::var("HOSTNAME").ok().filter(|s| !s.is_empty()))
         .unwrap_or_else(|| "unknown".into())
+}
+
+/// The CPU's model name (`model name` in `/proc/cpuinfo`, as `lscpu` shows it), else the
+/// architecture (aarch64's `/proc/cpuinfo` names no model).
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|text| {
+            text.lines().find_map(|l| {
+                let (key, value) = l.split_once(':')?;
+                (key.trim() == "model name")
+                    .then(|| value.split_whitespace().collect::<Vec<_>>().join(" "))
+            })
+        })
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
 }
 
 /// Memory a new allocation can get, and where the figure comes from.

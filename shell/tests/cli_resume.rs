@@ -183,6 +183,56 @@ fn random_below(n: u64) -> u64 {
     (z ^ (z >> 31)) % n
 }
 
+/// `provenance.csv` of a run started once and resumed once from a checkpoint at or after
+/// `min_step`: a start at 0 and the resume from a step at or after it, each naming this binary's
+/// commit (as `--version` prints it), the CPU's GEMM kernel and the run's thread count.
+fn assert_provenance(dir: &Path, min_step: u64) {
+    let text = std::fs::read_to_string(dir.join("provenance.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = text.lines().map(|l| l.split(',').collect()).collect();
+    assert_eq!(
+        rows[0],
+        [
+            "utc", "event", "step", "version", "commit", "host", "cpu", "gemm", "threads"
+        ],
+        "{text}"
+    );
+    assert_eq!(rows.len(), 3, "{text}");
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    let threads = config
+        .lines()
+        .find_map(|l| l.strip_prefix("threads = "))
+        .unwrap();
+    let version = Command::new(dembpo_bin())
+        .arg("--version")
+        .output()
+        .unwrap();
+    let version = String::from_utf8_lossy(&version.stdout);
+    // the kernel the engine picks for this CPU, from its flags
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let flag = |f: &str| cpuinfo.split_whitespace().any(|w| w == f);
+    let kernel = if !cfg!(target_arch = "x86_64") {
+        "portable"
+    } else if flag("avx512f") {
+        "avx512"
+    } else if flag("avx2") && flag("fma") {
+        "avx2+fma"
+    } else {
+        "portable"
+    };
+    for (row, event) in rows[1..].iter().zip(["start", "resume"]) {
+        assert_eq!(row[1], event, "{text}");
+        assert!(
+            version.contains(&format!("(commit {})", row[4])),
+            "{version} vs {text}"
+        );
+        assert_eq!(row[7], kernel, "{text}");
+        assert_eq!(row[8], threads, "{text}");
+    }
+    assert_eq!(rows[1][2], "0", "{text}");
+    let step: u64 = rows[2][2].parse().unwrap();
+    assert!(step >= min_step, "{text}");
+}
+
 fn kill_and_resume(args: &[&str], name: &str, first_checkpoint: u64) {
     let reference = tmp(&format!("{name}-reference"));
     ok(&run(args, &reference), "uninterrupted run");
@@ -204,6 +254,7 @@ fn kill_and_resume(args: &[&str], name: &str, first_checkpoint: u64) {
     } else {
         let o = resume(&killed, &[]);
         ok(&o, "resume after SIGKILL");
+        assert_provenance(&killed, first_checkpoint);
     }
     assert_same_outputs(&reference, &killed);
     let _ = std::fs::remove_dir_all(&reference);

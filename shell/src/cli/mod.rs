@@ -17,7 +17,7 @@ pub use errors::{exit_code, interruption, one_line};
 #[derive(Debug, Parser)]
 #[command(
     name = "dembpo",
-    version,
+    version = concat!(env!("CARGO_PKG_VERSION"), " (commit ", env!("DEMBPO_GIT_COMMIT"), ")"),
     about = "DEMBPO model-based RL on MuJoCo: train, evaluate, export"
 )]
 pub struct Cli {

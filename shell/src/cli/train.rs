@@ -28,6 +28,7 @@ use clap::Args;
 use dembpo::rl::config::{self, ConfigError};
 use dembpo::rl::fault;
 use dembpo::rl::memory;
+use dembpo::rl::provenance;
 use dembpo::rl::run_dir::{RunDir, RunDirError};
 use dembpo::rl::run_lock::{RunLock, RunLockError};
 use dembpo::rl::tensorboard::TensorBoard;
@@ -262,6 +263,7 @@ fn start(
     let _lock = RunLock::acquire(&out).map_err(lock_error)?;
     let mut run = RunDir::create(&out).map_err(not_empty)?;
     run.write_config(&config)?;
+    provenance::record(&out, provenance::Event::Start, 0, config.threads)?;
     let control = train::RunControl {
         stop: Some(install_signal_handlers()?),
         resume: None,
@@ -333,6 +335,12 @@ fn resume_from(
     let progress_every = progress_line::interval(args.progress_every, quiet)?;
     let _lock = RunLock::acquire(dir).map_err(lock_error)?;
     let mut run = RunDir::reopen(dir, point.meta.csv.clone())?;
+    provenance::record(
+        dir,
+        provenance::Event::Resume,
+        point.meta.step,
+        config.threads,
+    )?;
     if !quiet {
         println!(
             "resuming {} from {} (step {} of {})",

@@ -15,7 +15,8 @@
 //!    (`weights/latest/` with each checkpoint, `weights/best/` at each new best evaluation);
 //! 8. [`train`]: the interaction loop; [`checkpoint_export`]: a checkpoint's networks.
 //!
-//! Beside them, [`run_lock`] (one writer per run folder), [`tensorboard`] (the CSV logs' rows as
+//! Beside them, [`run_lock`] (one writer per run folder), [`provenance`] (which binary, host and
+//! CPU made each stretch of a run), [`tensorboard`] (the CSV logs' rows as
 //! TensorBoard event files, a sink of [`run_dir`]) and [`memory`] (what a configuration will
 //! allocate, checked before it does).
 
@@ -29,6 +30,7 @@ pub mod learners;
 pub mod memory;
 pub mod network_files;
 pub mod observer;
+pub mod provenance;
 pub mod replay;
 pub mod resume;
 pub mod run_dir;

@@ -81,10 +81,10 @@ pub fn most_seeds_reach(
 }
 
 /// The files of a run folder whose bytes must not depend on how the run went (interrupted,
-/// resumed, watched): every CSV log but the wall-clock `timing.csv`, `config.toml`, and the
-/// final weights, the newest checkpoint's (`weights/latest/`) and the best evaluation's
-/// (`weights/best/`) — not the hidden folders behind the two links, whose names depend on how
-/// often they moved.
+/// resumed, watched): every CSV log but the wall-clock `timing.csv` and the history
+/// `provenance.csv`, `config.toml`, and the final weights, the newest checkpoint's
+/// (`weights/latest/`) and the best evaluation's (`weights/best/`) — not the hidden folders
+/// behind the two links, whose names depend on how often they moved.
 pub fn run_outputs(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     let mut files = BTreeMap::new();
     for name in ["progress.csv", "eval.csv", "model.csv", "config.toml"] {
