@@ -100,6 +100,23 @@ fn interrupted_experiment_resumes_and_plots() {
         std::thread::sleep(Duration::from_millis(100));
     }
     let first_done = complete(&out);
+    // Let the next run get going (its folder locked), so that the stop catches one midway.
+    let started = Instant::now();
+    let midway = || {
+        ["mbpo", "sac"].iter().any(|v| {
+            (0..2).any(|s| {
+                let d = out.join(v).join(format!("seed{s}"));
+                d.join("run.lock").exists() && !d.join(".complete").exists()
+            })
+        })
+    };
+    while !midway() && started.elapsed() < Duration::from_secs(60) {
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(500));
     // Ctrl-C reaches the experiment's process group, which holds the runner alone: its runs
     // are in groups of their own and get the stop from it, once (a `kill` of the runner's pid
     // takes the same path; a second signal to a run would stop it without its checkpoint).
@@ -153,6 +170,7 @@ fn interrupted_experiment_resumes_and_plots() {
         .unwrap();
     let status_out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{status_out}");
+    eprintln!("status after the interruption:\n{status_out}");
     for v in ["mbpo", "sac"] {
         for s in 0..2 {
             let d = out.join(v).join(format!("seed{s}"));
@@ -168,6 +186,10 @@ fn interrupted_experiment_resumes_and_plots() {
             } else if !d.exists() {
                 "pending"
             } else if log.contains(": interrupted by ") {
+                assert!(
+                    row.contains("(resumes from its checkpoint at step "),
+                    "{name}: {row}"
+                );
                 "interrupted"
             } else {
                 // stopped before its signal handlers were installed: it restarts below

@@ -211,6 +211,12 @@ fn progress(dir: &Path) -> (String, String) {
     (step, eval)
 }
 
+/// The step of a run's newest checkpoint, the one it resumes from.
+fn newest_checkpoint(dir: &Path) -> Option<u64> {
+    let list = dembpo::checkpoint::list(&dir.join(dembpo::checkpoint::DIR)).ok()?;
+    list.last().map(|(step, _)| *step)
+}
+
 /// What `status` and `collect` look at.
 struct Overview {
     plan: Plan,
@@ -299,6 +305,9 @@ fn status(dir: &Path) -> anyhow::Result<()> {
         let detail = match &s.state {
             State::Pending(why) if why != "None" => format!("  ({why})"),
             State::Failed(why) => format!("  ({why})"),
+            State::Interrupted => newest_checkpoint(&s.run.dir)
+                .map(|step| format!("  (resumes from its checkpoint at step {step})"))
+                .unwrap_or_default(),
             _ => String::new(),
         };
         let _ = writeln!(
