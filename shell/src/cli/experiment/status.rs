@@ -187,6 +187,10 @@ fn statuses(runs: &[PlannedRun], subs: &[Submission], queued: Option<&[Queued]>)
                 State::Unknown
             } else if sub.is_none() {
                 State::Pending("not submitted".into())
+            } else if run_lock::RunLock::is_held(&r.dir).unwrap_or(false) {
+                // out of the queue, but its process has not let go yet (it is writing its
+                // checkpoint, or the queue is behind)
+                State::Running
             } else {
                 ended(&r.dir)
             };
