@@ -328,6 +328,16 @@ impl<'a> StateReader<'a> {
         })
     }
 
+    /// Whether the next record is called `name` (in the current scope), without consuming it:
+    /// for fields a later layout added.
+    pub fn next_is(&mut self, name: &str) -> bool {
+        let pos = self.pos;
+        let want = self.full(name);
+        let found = self.record_name(&want).is_ok_and(|n| n == want.as_bytes());
+        self.pos = pos;
+        found
+    }
+
     fn full(&self, name: &str) -> String {
         format!("{}{name}", self.prefix)
     }

@@ -108,6 +108,11 @@ impl Pool {
     /// sizes its model pool for the current rollout horizon and keeps the newest samples when it
     /// resizes; this is the same without reallocating: the memory stays sized for the longest
     /// horizon, older transitions beyond the window are never drawn and are overwritten in turn.
+    ///
+    /// ⚠ A window that grows must grow by no more than the transitions pushed since it was last
+    /// set (as MBPO's pool does: `window_after_resize`): a checkpoint keeps only the window's
+    /// transitions, so one resumed from it would draw empty slots where this pool still has old
+    /// transitions.
     pub fn set_window(&mut self, window: usize) {
         self.window = window.min(self.capacity);
     }
@@ -373,7 +378,27 @@ pub fn sample_mixed_into<R: RngCore + ?Sized>(
     Ok(())
 }
 
-/// The filled part of the ring and its write position.
+impl Pool {
+    /// The slots sampling can still reach when the window is smaller than the filled part: the
+    /// newest `window_len()` transitions, as at most two runs of slots (the second when they
+    /// wrap past the end of the ring). `None` when every stored transition is in the window.
+    fn live_runs(&self) -> Option<(usize, [std::ops::Range<usize>; 2])> {
+        let w = self.window_len();
+        if w >= self.len {
+            return None;
+        }
+        let from = (self.head + self.capacity - w) % self.capacity;
+        let first_end = (from + w).min(self.capacity);
+        Some((from, [from..first_end, 0..w - (first_end - from)]))
+    }
+}
+
+/// The filled part of the ring and its write position. When the window is smaller than the
+/// filled part, only the transitions in it are written (with the slot they start at): the rest
+/// can never be drawn again, since a window only grows by transitions stored after it was set
+/// (MBPO's reallocation, `window_after_resize`; the adaptive modes' retained rounds), and
+/// sampling maps a draw to a slot the same way whatever the other slots hold. On Hopper at
+/// horizon 1 that is 400 000 of the ring's 6 million transitions.
 impl crate::checkpoint::Persist for Pool {
     fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
         let (o, a, n) = (self.dims.obs, self.dims.act, self.len);
@@ -381,11 +406,23 @@ impl crate::checkpoint::Persist for Pool {
         w.usize("len", n);
         w.usize("head", self.head);
         w.usize("window", self.window);
-        w.f32s("obs", &self.obs[..n * o]);
-        w.f32s("action", &self.action[..n * a]);
-        w.f32s("reward", &self.reward[..n]);
-        w.f32s("next_obs", &self.next_obs[..n * o]);
-        w.f32s("terminated", &self.terminated[..n]);
+        let Some((from, runs)) = self.live_runs() else {
+            w.f32s("obs", &self.obs[..n * o]);
+            w.f32s("action", &self.action[..n * a]);
+            w.f32s("reward", &self.reward[..n]);
+            w.f32s("next_obs", &self.next_obs[..n * o]);
+            w.f32s("terminated", &self.terminated[..n]);
+            return;
+        };
+        w.usize("live_from", from);
+        for (k, r) in runs.iter().enumerate() {
+            let name = |field: &str| format!("{field}_{k}");
+            w.f32s(&name("obs"), &self.obs[r.start * o..r.end * o]);
+            w.f32s(&name("action"), &self.action[r.start * a..r.end * a]);
+            w.f32s(&name("reward"), &self.reward[r.clone()]);
+            w.f32s(&name("next_obs"), &self.next_obs[r.start * o..r.end * o]);
+            w.f32s(&name("terminated"), &self.terminated[r.clone()]);
+        }
     }
     fn load_state(
         &mut self,
@@ -418,13 +455,44 @@ impl crate::checkpoint::Persist for Pool {
             });
         }
         let (o, a) = (self.dims.obs, self.dims.act);
-        r.f32s_into("obs", &mut self.obs[..len * o])?;
-        r.f32s_into("action", &mut self.action[..len * a])?;
-        r.f32s_into("reward", &mut self.reward[..len])?;
-        r.f32s_into("next_obs", &mut self.next_obs[..len * o])?;
-        r.f32s_into("terminated", &mut self.terminated[..len])?;
         self.len = len;
         self.head = head;
+        if !r.next_is("live_from") {
+            // every stored transition (also what checkpoints before the live-only layout hold)
+            r.f32s_into("obs", &mut self.obs[..len * o])?;
+            r.f32s_into("action", &mut self.action[..len * a])?;
+            r.f32s_into("reward", &mut self.reward[..len])?;
+            r.f32s_into("next_obs", &mut self.next_obs[..len * o])?;
+            r.f32s_into("terminated", &mut self.terminated[..len])?;
+            return Ok(());
+        }
+        let from = r.usize("live_from")?;
+        let Some((expected, runs)) = self.live_runs() else {
+            return Err(CheckpointError::Invalid {
+                name: "live_from".into(),
+                reason: format!("a window of {window} holds all {len} transitions"),
+            });
+        };
+        if from != expected {
+            return Err(CheckpointError::Invalid {
+                name: "live_from".into(),
+                reason: format!("the window starts at slot {expected}, not {from}"),
+            });
+        }
+        for (k, run) in runs.iter().enumerate() {
+            let name = |field: &str| format!("{field}_{k}");
+            r.f32s_into(&name("obs"), &mut self.obs[run.start * o..run.end * o])?;
+            r.f32s_into(
+                &name("action"),
+                &mut self.action[run.start * a..run.end * a],
+            )?;
+            r.f32s_into(&name("reward"), &mut self.reward[run.clone()])?;
+            r.f32s_into(
+                &name("next_obs"),
+                &mut self.next_obs[run.start * o..run.end * o],
+            )?;
+            r.f32s_into(&name("terminated"), &mut self.terminated[run.clone()])?;
+        }
         Ok(())
     }
 }
@@ -582,5 +650,92 @@ mod tests {
         )
         .unwrap();
         assert_eq!(batch.reward, again.reward);
+    }
+
+    /// A pool whose window is smaller than its filled part writes only the window, and the
+    /// restored pool draws the same transitions as the original, draw for draw, before and after
+    /// more pushes and windows that grow by what was pushed (wrapping or not); a checkpoint of
+    /// the full layout, as earlier versions wrote it, still loads.
+    #[test]
+    fn a_checkpoint_keeps_the_window_only_and_samples_the_same() {
+        use crate::checkpoint::{Persist, StateReader, StateWriter};
+        let dims = TransitionDims { obs: 2, act: 1 };
+        let saved = |p: &Pool| {
+            let mut w = StateWriter::new();
+            p.save_state(&mut w);
+            w.into_payload()
+        };
+        let restored = |bytes: &[u8]| {
+            let mut q = Pool::new(dims, 10);
+            let mut r = StateReader::new(bytes);
+            q.load_state(&mut r).unwrap();
+            r.finish().unwrap();
+            q
+        };
+        let same_draws = |p: &Pool, q: &Pool, seed: u64| {
+            let (mut a, mut b) = (
+                Xoshiro256PlusPlus::seed_from_u64(seed),
+                Xoshiro256PlusPlus::seed_from_u64(seed),
+            );
+            for _ in 0..200 {
+                let (x, y) = (p.get(p.sample_index(&mut a)), q.get(q.sample_index(&mut b)));
+                assert_eq!((x.obs, x.action, x.reward), (y.obs, y.action, y.reward));
+                assert_eq!((x.next_obs, x.terminated), (y.next_obs, y.terminated));
+            }
+        };
+        // pushes of 17 (wrapped: the window's 4 run over slots 3..=6) and 23 (slots 9, 0, 1, 2)
+        for pushed in [17, 23] {
+            let mut pool = Pool::new(dims, 10);
+            for k in 0..pushed {
+                push(&mut pool, k as f32, k % 5 == 0);
+            }
+            pool.set_window(4);
+            let live = saved(&pool);
+            pool.set_window(10);
+            let full = saved(&pool);
+            pool.set_window(4);
+            assert!(live.len() < full.len(), "{} vs {}", live.len(), full.len());
+            let mut back = restored(&live);
+            assert_eq!((back.len(), back.window_len()), (10, 4));
+            same_draws(&pool, &back, 1);
+            // the full layout (what a window covering the pool, or an earlier version, writes)
+            let mut old = restored(&full);
+            old.set_window(4);
+            same_draws(&pool, &old, 2);
+            // three more transitions, and the window grows by them
+            for k in 100..103 {
+                push(&mut pool, k as f32, false);
+                push(&mut back, k as f32, false);
+            }
+            pool.set_window(7);
+            back.set_window(7);
+            same_draws(&pool, &back, 3);
+            assert_eq!(saved(&pool), saved(&back), "the two pools checkpoint alike");
+        }
+        // at scale the window is what the checkpoint holds: 100 of 1 000 transitions
+        let mut big = Pool::new(dims, 1000);
+        for k in 0..1500 {
+            push(&mut big, k as f32, false);
+        }
+        let whole = saved(&big).len();
+        big.set_window(100);
+        let part = saved(&big).len();
+        assert!(part * 8 < whole, "{part} vs {whole} bytes");
+        // a live-only checkpoint whose start slot does not match its window is refused
+        let mut pool = Pool::new(dims, 10);
+        for k in 0..17 {
+            push(&mut pool, k as f32, false);
+        }
+        pool.set_window(4);
+        let mut w = StateWriter::new();
+        w.usize("capacity", 10);
+        w.usize("len", 10);
+        w.usize("head", 7);
+        w.usize("window", 4);
+        w.usize("live_from", 2);
+        let bytes = w.into_payload();
+        let mut q = Pool::new(dims, 10);
+        let e = q.load_state(&mut StateReader::new(&bytes)).unwrap_err();
+        assert!(e.to_string().contains("starts at slot 3, not 2"), "{e}");
     }
 }
