@@ -22,8 +22,8 @@
 # when the folder is gone. If RUNS_ROOT itself is gone, the study starts again from the commit
 # checked out now. To move the study to a newer commit, stop it and write that commit into the
 # record: the runs then resume with its build. Do so only where the two binaries give the same
-# bytes for the steps the runs have made, and say so in results/README.md (done once, on
-# 2026-12-22, from 6928ed3 to a47349f before Hopper's first horizon step). Stop it with SIGTERM to its process group (`kill -TERM -<pgid>`): the runs
+# bytes for the steps the runs have made, and say so in results/README.md (done on 2026-12-22,
+# from 6928ed3 to a47349f and then e5587ef, before Hopper's first horizon step). Stop it with SIGTERM to its process group (`kill -TERM -<pgid>`): the runs
 # write their checkpoints first. SIGSTOP/SIGCONT the group to pause it for benchmarks and CI.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
