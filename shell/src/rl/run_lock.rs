@@ -13,7 +13,7 @@
 //! locks each client on its own.
 
 use std::fs::{self, File, OpenOptions, TryLockError};
-use std::io::{Read, Seek, Write};
+use std::io::{Seek, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -107,31 +107,44 @@ fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> RunLock
     move |source| RunLockError::Io { what, path, source }
 }
 
-/// How long a writer keeps trying a held lock before it refuses. A probe
-/// ([`RunLock::is_held`], which `dembpo experiment status` runs on every run folder) holds the
-/// lock for microseconds; without this patience, a run resumed at that moment would be turned
-/// away as if another writer had the folder.
+/// How long a writer keeps trying a lock that is held by no live dembpo process it can name.
+/// A probe ([`RunLock::is_held`], which `dembpo experiment status` runs on every run folder)
+/// holds the lock for microseconds without writing its name; without this patience, a run
+/// resumed at that moment would be turned away as if another writer had the folder. A holder
+/// whose name is in the file and whose process is alive on this host is refused at once.
 const PATIENCE: Duration = Duration::from_secs(2);
 const RETRY_EVERY: Duration = Duration::from_millis(20);
 
-/// Takes the lock of an open lock file, trying again for [`PATIENCE`] while it is held, or says
-/// who holds it.
+impl Holder {
+    /// Whether this names a process that is running on this host now.
+    fn is_alive_here(&self) -> bool {
+        match (self.pid, &self.host) {
+            (Some(pid), Some(host)) => {
+                *host == crate::host::hostname() && Path::new(&format!("/proc/{pid}")).exists()
+            }
+            _ => false,
+        }
+    }
+}
+
+/// Takes the lock of an open lock file, or says who holds it: at once when the file names a
+/// live process on this host, after trying again for [`PATIENCE`] otherwise (a probe, a holder
+/// that has not written its name yet, or one on another host).
 fn try_lock(file: &mut File, dir: &Path, path: &Path) -> Result<(), RunLockError> {
     let deadline = Instant::now() + PATIENCE;
     loop {
         match file.try_lock() {
             Ok(()) => return Ok(()),
-            Err(TryLockError::WouldBlock) if Instant::now() < deadline => {
-                std::thread::sleep(RETRY_EVERY);
-            }
             Err(TryLockError::WouldBlock) => {
-                let mut text = String::new();
                 // a holder that has not written its name yet reads as empty
-                let _ = file.read_to_string(&mut text);
-                return Err(RunLockError::Held {
-                    dir: dir.to_path_buf(),
-                    holder: Holder::parse(&text),
-                });
+                let holder = Holder::parse(&fs::read_to_string(path).unwrap_or_default());
+                if holder.is_alive_here() || Instant::now() >= deadline {
+                    return Err(RunLockError::Held {
+                        dir: dir.to_path_buf(),
+                        holder,
+                    });
+                }
+                std::thread::sleep(RETRY_EVERY);
             }
             Err(TryLockError::Error(e)) => return Err(io("cannot lock", path)(e)),
         }
@@ -141,7 +154,8 @@ fn try_lock(file: &mut File, dir: &Path, path: &Path) -> Result<(), RunLockError
 impl RunLock {
     /// Locks the existing folder `dir` for this process (creating the lock file if needed) and
     /// writes this process's PID and host into it; [`RunLockError::Held`] when another process
-    /// holds it for longer than [`PATIENCE`].
+    /// holds it (at once when the file names a live process on this host, after 2 s
+    /// otherwise).
     pub fn acquire(dir: &Path) -> Result<Self, RunLockError> {
         let path = dir.join(LOCK_FILE);
         let mut file = OpenOptions::new()
@@ -161,7 +175,7 @@ impl RunLock {
         Ok(Self { _file: file, path })
     }
 
-    /// Refuses when another process holds `dir` (for longer than [`PATIENCE`]), without creating
+    /// Refuses when another process holds `dir` (waiting as `acquire` does), without creating
     /// or changing anything. A folder without a lock file is free, and so is one whose lock file
     /// cannot be opened (no one can hold it through this path; [`RunLock::acquire`] says what is
     /// wrong).
@@ -227,10 +241,13 @@ mod tests {
                 host: Some(crate::host::hostname())
             }
         );
-        // flock locks belong to the open file: a second open in this process is refused too
+        // flock locks belong to the open file: a second open in this process is refused too,
+        // at once, since the file names a live process on this host
+        let asked = Instant::now();
         let Err(e) = RunLock::acquire(&dir) else {
             panic!("a held folder was locked twice");
         };
+        assert!(asked.elapsed() < PATIENCE / 2, "{:?}", asked.elapsed());
         assert_eq!(
             e.to_string(),
             format!(
