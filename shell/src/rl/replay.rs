@@ -10,6 +10,8 @@
 //! `SimpleReplayPool.random_batch` do. Every draw goes through the core's `uniform_index`, so a
 //! seeded generator gives the same batches on every machine.
 
+use std::ops::Range;
+
 use dembpo_core::random::uniform_index;
 use rand::RngCore;
 use thiserror::Error;
@@ -382,7 +384,7 @@ impl Pool {
     /// The slots sampling can still reach when the window is smaller than the filled part: the
     /// newest `window_len()` transitions, as at most two runs of slots (the second when they
     /// wrap past the end of the ring). `None` when every stored transition is in the window.
-    fn live_runs(&self) -> Option<(usize, [std::ops::Range<usize>; 2])> {
+    fn live_runs(&self) -> Option<(usize, [Range<usize>; 2])> {
         let w = self.window_len();
         if w >= self.len {
             return None;
@@ -390,6 +392,49 @@ impl Pool {
         let from = (self.head + self.capacity - w) % self.capacity;
         let first_end = (from + w).min(self.capacity);
         Some((from, [from..first_end, 0..w - (first_end - from)]))
+    }
+
+    /// The five fields of slots `run` as records named `<field><suffix>`.
+    fn save_rows(&self, w: &mut crate::checkpoint::StateWriter, suffix: &str, run: Range<usize>) {
+        let (o, a) = (self.dims.obs, self.dims.act);
+        w.f32s(
+            &format!("obs{suffix}"),
+            &self.obs[run.start * o..run.end * o],
+        );
+        w.f32s(
+            &format!("action{suffix}"),
+            &self.action[run.start * a..run.end * a],
+        );
+        w.f32s(&format!("reward{suffix}"), &self.reward[run.clone()]);
+        w.f32s(
+            &format!("next_obs{suffix}"),
+            &self.next_obs[run.start * o..run.end * o],
+        );
+        w.f32s(&format!("terminated{suffix}"), &self.terminated[run]);
+    }
+
+    /// The counterpart of [`Pool::save_rows`].
+    fn load_rows(
+        &mut self,
+        r: &mut crate::checkpoint::StateReader<'_>,
+        suffix: &str,
+        run: Range<usize>,
+    ) -> Result<(), crate::checkpoint::CheckpointError> {
+        let (o, a) = (self.dims.obs, self.dims.act);
+        r.f32s_into(
+            &format!("obs{suffix}"),
+            &mut self.obs[run.start * o..run.end * o],
+        )?;
+        r.f32s_into(
+            &format!("action{suffix}"),
+            &mut self.action[run.start * a..run.end * a],
+        )?;
+        r.f32s_into(&format!("reward{suffix}"), &mut self.reward[run.clone()])?;
+        r.f32s_into(
+            &format!("next_obs{suffix}"),
+            &mut self.next_obs[run.start * o..run.end * o],
+        )?;
+        r.f32s_into(&format!("terminated{suffix}"), &mut self.terminated[run])
     }
 }
 
@@ -401,27 +446,18 @@ impl Pool {
 /// horizon 1 that is 400 000 of the ring's 6 million transitions.
 impl crate::checkpoint::Persist for Pool {
     fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
-        let (o, a, n) = (self.dims.obs, self.dims.act, self.len);
+        let n = self.len;
         w.usize("capacity", self.capacity);
         w.usize("len", n);
         w.usize("head", self.head);
         w.usize("window", self.window);
         let Some((from, runs)) = self.live_runs() else {
-            w.f32s("obs", &self.obs[..n * o]);
-            w.f32s("action", &self.action[..n * a]);
-            w.f32s("reward", &self.reward[..n]);
-            w.f32s("next_obs", &self.next_obs[..n * o]);
-            w.f32s("terminated", &self.terminated[..n]);
+            self.save_rows(w, "", 0..n);
             return;
         };
         w.usize("live_from", from);
-        for (k, r) in runs.iter().enumerate() {
-            let name = |field: &str| format!("{field}_{k}");
-            w.f32s(&name("obs"), &self.obs[r.start * o..r.end * o]);
-            w.f32s(&name("action"), &self.action[r.start * a..r.end * a]);
-            w.f32s(&name("reward"), &self.reward[r.clone()]);
-            w.f32s(&name("next_obs"), &self.next_obs[r.start * o..r.end * o]);
-            w.f32s(&name("terminated"), &self.terminated[r.clone()]);
+        for (k, run) in runs.into_iter().enumerate() {
+            self.save_rows(w, &format!("_{k}"), run);
         }
     }
     fn load_state(
@@ -454,17 +490,11 @@ impl crate::checkpoint::Persist for Pool {
                 ),
             });
         }
-        let (o, a) = (self.dims.obs, self.dims.act);
         self.len = len;
         self.head = head;
         if !r.next_is("live_from") {
             // every stored transition (also what checkpoints before the live-only layout hold)
-            r.f32s_into("obs", &mut self.obs[..len * o])?;
-            r.f32s_into("action", &mut self.action[..len * a])?;
-            r.f32s_into("reward", &mut self.reward[..len])?;
-            r.f32s_into("next_obs", &mut self.next_obs[..len * o])?;
-            r.f32s_into("terminated", &mut self.terminated[..len])?;
-            return Ok(());
+            return self.load_rows(r, "", 0..len);
         }
         let from = r.usize("live_from")?;
         let Some((expected, runs)) = self.live_runs() else {
@@ -479,19 +509,8 @@ impl crate::checkpoint::Persist for Pool {
                 reason: format!("the window starts at slot {expected}, not {from}"),
             });
         }
-        for (k, run) in runs.iter().enumerate() {
-            let name = |field: &str| format!("{field}_{k}");
-            r.f32s_into(&name("obs"), &mut self.obs[run.start * o..run.end * o])?;
-            r.f32s_into(
-                &name("action"),
-                &mut self.action[run.start * a..run.end * a],
-            )?;
-            r.f32s_into(&name("reward"), &mut self.reward[run.clone()])?;
-            r.f32s_into(
-                &name("next_obs"),
-                &mut self.next_obs[run.start * o..run.end * o],
-            )?;
-            r.f32s_into(&name("terminated"), &mut self.terminated[run.clone()])?;
+        for (k, run) in runs.into_iter().enumerate() {
+            self.load_rows(r, &format!("_{k}"), run)?;
         }
         Ok(())
     }
