@@ -9,7 +9,7 @@
 # results/STUDY/<variant>/seed<k>/ (never checkpoints or weights); then `dembpo plot
 # results/STUDY` writes results/STUDY/{results.md,curves.png} and each run's model diagnostics,
 # with the options given (e.g. --at 25000,50000,100000
-# --thresholds 1000,2000,3000 --reference 3330 --reference-label "MBPO paper, 100k").
+# --thresholds 1000,2000,3000 --published "MBPO, authors' runs (Hopper-v2)=results/published/mbpo-hopper-v2.csv").
 # Run folders may be symbolic links (to pick and name runs from several places). Rerunning it
 # replaces the copies, so a study still running can be collected again later.
 set -euo pipefail

@@ -240,3 +240,77 @@ fn plots_need_no_system_font_and_a_bad_font_override_is_refused() {
     // the table was written before the picture was tried
     assert!(exp.join("results.md").is_file());
 }
+
+/// A published curve is drawn and quoted at the `--at` steps where it has a point; a value
+/// without a label and a file that is not a curve are refused with one line and exit code 2.
+#[test]
+fn published_curves_are_quoted_and_checked() {
+    let exp = two_variants("published");
+    let paper = exp.join("paper.csv");
+    std::fs::write(
+        &paper,
+        "step,mean,low,high\n5000,450,300,600\n20000,900,700,1100\n",
+    )
+    .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args([
+            "plot",
+            exp.to_str().unwrap(),
+            "--at",
+            "5000,8000",
+            "--published",
+        ])
+        .arg(format!("their paper={}", paper.display()))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(png_size(&exp.join("curves.png")), (1000, 640));
+    let table = std::fs::read_to_string(exp.join("results.md")).unwrap();
+    assert!(
+        table.contains(
+            "| published curve | step | return | band (as published) |\n|---|---:|---:|---:|\n\
+             | their paper | 5000 | 450 | 300 – 600 |\n| their paper | 8000 | — | — |\n"
+        ),
+        "{table}"
+    );
+
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args(["plot", exp.to_str().unwrap(), "--published"])
+        .arg(paper.to_str().unwrap())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("expected LABEL=FILE"), "{err}");
+
+    let bad = exp.join("bad.csv");
+    std::fs::write(&bad, "step,return\n5000,450\n20000,900\n").unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args(["plot", exp.to_str().unwrap(), "--published"])
+        .arg(format!("paper={}", bad.display()))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim(),
+        format!(
+            "error: {}: a published curve needs the columns step,mean,low,high; 'mean' is missing",
+            bad.display()
+        )
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args([
+            "plot",
+            exp.to_str().unwrap(),
+            "--published",
+            "paper=/nonexistent/p.csv",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("cannot read /nonexistent/p.csv"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

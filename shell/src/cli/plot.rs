@@ -9,6 +9,7 @@ use dembpo::report::ReportError;
 use dembpo::report::csv_table::Table;
 use dembpo::report::curves::{curves, markdown_table};
 use dembpo::report::plot::{Reference, learning_curves_png, lines_png};
+use dembpo::report::published::{PublishedCurve, published_table};
 use dembpo::report::runs::{Until, collect, cut_at};
 use dembpo::report::stats::statistics_table;
 
@@ -28,6 +29,11 @@ pub struct PlotArgs {
     pub reference: Option<f64>,
     #[arg(long, default_value = "reference")]
     pub reference_label: String,
+    /// A published learning curve to draw beside the runs (dashed, with its band) and quote in
+    /// the table, as LABEL=FILE; FILE is a CSV with the columns step,mean,low,high (e.g.
+    /// `--published "MBPO paper (Hopper-v2)=results/published/mbpo-hopper-v2.csv"`). Repeatable.
+    #[arg(long, value_name = "LABEL=FILE", value_parser = labelled_file)]
+    pub published: Vec<(String, PathBuf)>,
     /// Cut every curve after this env step, or at the last step all runs reached (`common`), so
     /// that the table compares the variants at equal steps.
     #[arg(long, value_name = "STEP|common")]
@@ -47,6 +53,18 @@ fn env_step(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
         _ => Err("expected an env step, a number ≥ 0 (e.g. 25000)".into()),
+    }
+}
+
+/// A `--published` value: a non-empty label, `=`, a file.
+fn labelled_file(s: &str) -> Result<(String, PathBuf), String> {
+    match s.split_once('=') {
+        Some((label, file)) if !label.trim().is_empty() && !file.is_empty() => {
+            Ok((label.trim().to_string(), PathBuf::from(file)))
+        }
+        _ => Err(
+            "expected LABEL=FILE, e.g. \"MBPO paper=results/published/mbpo-hopper-v2.csv\"".into(),
+        ),
     }
 }
 
@@ -129,17 +147,25 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
     let out = args.out.clone().unwrap_or_else(|| args.dirs[0].clone());
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let curves = curves(&groups);
+    let published = args
+        .published
+        .iter()
+        .map(|(label, file)| PublishedCurve::read(file, label))
+        .collect::<Result<Vec<_>, _>>()?;
     let reference = args.reference.map(|value| Reference {
         value,
         label: args.reference_label.clone(),
     });
     // The tables first: a picture that cannot be drawn never costs the numbers.
     let runs: Vec<&[_]> = groups.values().map(Vec::as_slice).collect();
-    let table = format!(
+    let mut table = format!(
         "{}\n{}",
         markdown_table(&curves),
         statistics_table(&curves, &runs, &args.at, &args.thresholds)
     );
+    if !published.is_empty() {
+        table = format!("{table}\n{}", published_table(&published, &args.at));
+    }
     let md = out.join("results.md");
     std::fs::write(&md, &table).with_context(|| format!("cannot write {}", md.display()))?;
     print!("{table}");
@@ -147,7 +173,7 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
     let png = out.join("curves.png");
     drawn(
         &png,
-        learning_curves_png(&png, &args.title, &curves, reference.as_ref()),
+        learning_curves_png(&png, &args.title, &curves, reference.as_ref(), &published),
     )?;
 
     for (label, runs) in &groups {

@@ -1,11 +1,13 @@
 //! What a researcher looks at after training: learning curves over seeds (PNG), a Markdown table
 //! of final and area-under-curve returns with the statistics of `stats` (bootstrap intervals,
 //! IQM, returns at chosen steps, steps to chosen returns), and per-round model diagnostics (λ,
-//! bias and shift W2, rollout directions) from `model.csv`.
+//! bias and shift W2, rollout directions) from `model.csv`; published curves drawn and quoted
+//! beside them.
 
 pub mod csv_table;
 pub mod curves;
 pub mod plot;
+pub mod published;
 pub mod runs;
 pub mod stats;
 

@@ -1,5 +1,6 @@
 //! PNG figures with plotters: learning curves (mean over seeds, shaded ± one standard deviation,
-//! an optional dashed reference line) and line plots of named columns (model diagnostics).
+//! an optional dashed reference line, published curves with their bands) and line plots of named
+//! columns (model diagnostics).
 
 use std::path::Path;
 use std::sync::OnceLock;
@@ -9,6 +10,7 @@ use plotters::style::FontStyle;
 
 use super::ReportError;
 use super::curves::Curve;
+use super::published::PublishedCurve;
 
 /// Figure size in pixels.
 pub const WIDTH: u32 = 1000;
@@ -97,20 +99,32 @@ pub struct Reference {
     pub label: String,
 }
 
-/// Learning curves: x = env steps, y = evaluation return.
+/// Grey levels of published curves, in the order given (darkest first), apart from the
+/// palette of our own runs.
+const PUBLISHED_GREYS: [f64; 3] = [0.75, 0.5, 0.3];
+
+/// Learning curves: x = env steps, y = evaluation return. Published curves are drawn over the
+/// runs' step range only (so that a longer published curve does not squeeze ours), dashed, with
+/// a marker at each point read off the source and their band shaded.
 pub fn learning_curves_png(
     path: &Path,
     title: &str,
     curves: &[Curve],
     reference: Option<&Reference>,
+    published: &[PublishedCurve],
 ) -> Result<(), ReportError> {
     ensure_font()?;
     let (x0, x1) = bounds(curves.iter().flat_map(|c| c.steps.iter().copied()));
+    let clipped: Vec<_> = published
+        .iter()
+        .map(|p| p.clipped(x0.max(0.0), x1))
+        .collect();
     let (y0, y1) = bounds(
         curves
             .iter()
             .flat_map(|c| c.mean.iter().zip(&c.std).flat_map(|(m, s)| [m - s, m + s]))
-            .chain(reference.map(|r| r.value)),
+            .chain(reference.map(|r| r.value))
+            .chain(clipped.iter().flatten().flat_map(|p| [p.2, p.3])),
     );
     let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err)?;
@@ -166,6 +180,43 @@ pub fn learning_curves_png(
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
             });
+    }
+    for (i, (p, points)) in published.iter().zip(&clipped).enumerate() {
+        if points.is_empty() {
+            continue;
+        }
+        let grey = BLACK.mix(PUBLISHED_GREYS[i % PUBLISHED_GREYS.len()]);
+        let band: Vec<(f64, f64)> = points
+            .iter()
+            .map(|q| (q.0, q.3))
+            .chain(points.iter().rev().map(|q| (q.0, q.2)))
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                band,
+                BLACK.mix(0.07).filled(),
+            )))
+            .map_err(plot_err)?;
+        let style = ShapeStyle::from(&grey).stroke_width(2);
+        chart
+            .draw_series(DashedLineSeries::new(
+                points.iter().map(|q| (q.0, q.1)),
+                8,
+                5,
+                style,
+            ))
+            .map_err(plot_err)?
+            .label(p.label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+        // markers at the points the source gives, not where the segments were cut
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .filter(|q| p.at(q.0).is_some())
+                    .map(|q| Circle::new((q.0, q.1), 4, grey.filled())),
+            )
+            .map_err(plot_err)?;
     }
     if let Some(r) = reference {
         let style = ShapeStyle::from(&BLACK.mix(0.6)).stroke_width(2);

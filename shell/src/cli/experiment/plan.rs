@@ -134,6 +134,7 @@ pub(super) fn report(out: &Path, plan: &Plan) -> anyhow::Result<()> {
         out: Some(out.to_path_buf()),
         title: format!("{}: {}", study_name(plan.study), plan.env),
         reference: None,
+        published: Vec::new(),
         reference_label: "reference".into(),
         until: None,
         at: Vec::new(),
