@@ -203,13 +203,32 @@ fn statuses(runs: &[PlannedRun], subs: &[Submission], queued: Option<&[Queued]>)
         .collect()
 }
 
-/// The newest step of a run (its progress.csv's last row) and its last evaluation.
+/// The newest step a run has logged and its last evaluation. progress.csv has a row per
+/// episode, eval.csv one per evaluation and model.csv one per model round, so the step is the
+/// newest of their last rows (and of its newest checkpoint): any one alone can lag the others
+/// by up to an episode.
 fn progress(dir: &Path) -> (String, String) {
-    let step = last_line(&dir.join("progress.csv"), |l| !l.is_empty())
-        .and_then(|l| l.split(',').next().and_then(|s| s.parse::<u64>().ok()))
-        .map_or("-".to_string(), |s| s.to_string());
-    let eval = dembpo::report::runs::Run::load(dir)
-        .ok()
+    let last_step = |file: &str, column: usize| {
+        last_line(&dir.join(file), |l| !l.is_empty())
+            .and_then(|l| l.split(',').nth(column).and_then(|s| s.parse::<u64>().ok()))
+    };
+    let run = dembpo::report::runs::Run::load(dir).ok();
+    let evaluated = run
+        .as_ref()
+        .and_then(|r| r.steps.last())
+        .filter(|s| s.is_finite() && **s >= 0.0)
+        .map(|s| *s as u64);
+    let step = [
+        last_step("progress.csv", 0),
+        last_step("model.csv", 1),
+        evaluated,
+        newest_checkpoint(dir),
+    ]
+    .into_iter()
+    .flatten()
+    .max()
+    .map_or("-".to_string(), |s| s.to_string());
+    let eval = run
         .and_then(|r| r.returns.last().copied().zip(r.steps.last().copied()))
         .map_or("-".to_string(), |(ret, s)| format!("{ret:.1} at step {s}"));
     (step, eval)
@@ -416,6 +435,38 @@ mod tests {
             matches!(local_state(&run), State::Failed(why) if why.starts_with("it ended without finishing")),
             "a run killed without a word"
         );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The step column is the newest of the logs' last rows: an evaluation or a model round
+    /// logged after the last episode's row moves it on.
+    #[test]
+    fn the_step_is_the_newest_logged() {
+        let dir = std::env::temp_dir().join(format!("dembpo-step-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(progress(&dir), ("-".to_string(), "-".to_string()));
+        std::fs::write(
+            dir.join("progress.csv"),
+            "step,episode,episode/return\n30,0,18.9\n36775,812,3301.2\n",
+        )
+        .unwrap();
+        assert_eq!(progress(&dir).0, "36775");
+        std::fs::write(
+            dir.join("eval.csv"),
+            "step,eval/return\n36000,1145.0\n37000,3247.2\n",
+        )
+        .unwrap();
+        assert_eq!(
+            progress(&dir),
+            ("37000".to_string(), "3247.2 at step 37000".to_string())
+        );
+        std::fs::write(
+            dir.join("model.csv"),
+            "round,step,epoch\n128,37000,32\n129,37250,32\n",
+        )
+        .unwrap();
+        assert_eq!(progress(&dir).0, "37250");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
