@@ -11,7 +11,7 @@
 use std::fs::OpenOptions;
 use std::io::Write;
 use std::path::Path;
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use super::run_dir::RunDirError;
 use crate::nn::backend::KernelKind;
@@ -82,6 +82,67 @@ pub fn record(dir: &Path, event: Event, step: u64, threads: usize) -> Result<(),
         })
 }
 
+/// When the newest stretch of the run in `dir` began, and from which step: the time and step of
+/// its provenance file's last row, or `None` when it has none that reads.
+pub fn last_stretch(dir: &Path) -> Option<(SystemTime, u64)> {
+    let text = std::fs::read_to_string(dir.join(FILE)).ok()?;
+    let line = text
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty() && *l != HEADER)?;
+    // utc, event and step never need quotes, so the first three cells split plainly
+    let mut cells = line.split(',');
+    let at = parse_utc(cells.next()?)?;
+    let step = cells.nth(1)?.parse().ok()?;
+    Some((at, step))
+}
+
+/// A time as [`utc`] writes it, `YYYY-MM-DDTHH:MM:SSZ`; `None` for anything else.
+fn parse_utc(s: &str) -> Option<SystemTime> {
+    let b = s.as_bytes();
+    let layout = b.len() == 20
+        && [
+            (4, b'-'),
+            (7, b'-'),
+            (10, b'T'),
+            (13, b':'),
+            (16, b':'),
+            (19, b'Z'),
+        ]
+        .iter()
+        .all(|&(i, c)| b[i] == c);
+    if !layout {
+        return None;
+    }
+    let num = |from: usize, to: usize| -> Option<i64> {
+        let part = s.get(from..to)?;
+        part.bytes()
+            .all(|c| c.is_ascii_digit())
+            .then(|| part.parse().ok())?
+    };
+    let (y, m, d) = (num(0, 4)?, num(5, 7)?, num(8, 10)?);
+    let (hh, mm, ss) = (num(11, 13)?, num(14, 16)?, num(17, 19)?);
+    if !(1..=12).contains(&m) || !(1..=31).contains(&d) || hh > 23 || mm > 59 || ss > 59 {
+        return None;
+    }
+    let secs = days_from_civil(y, m, d) * 86_400 + hh * 3600 + mm * 60 + ss;
+    u64::try_from(secs)
+        .ok()
+        .map(|s| UNIX_EPOCH + Duration::from_secs(s))
+}
+
+/// Days from 1970-01-01 to the proleptic Gregorian date `y-m-d` (H. Hinnant's
+/// `days_from_civil`, the inverse of [`civil_from_days`]).
+fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let mp = (m + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    era * 146_097 + doe - 719_468
+}
+
 /// A CSV cell: as it is, or in double quotes (inner quotes doubled) when it holds a comma, a
 /// quote or a line break.
 fn quoted(cell: &str) -> String {
@@ -134,6 +195,45 @@ mod tests {
         assert_eq!(at(1_798_522_087), "2026-12-29T05:28:07Z");
         assert_eq!(at(4_107_542_399), "2100-02-28T23:59:59Z");
         assert_eq!(at(4_107_542_400), "2100-03-01T00:00:00Z");
+    }
+
+    #[test]
+    fn utc_times_read_back() {
+        for secs in [0, 951_782_400, 1_798_522_087, 4_107_542_399, 4_107_542_400] {
+            let t = UNIX_EPOCH + Duration::from_secs(secs);
+            assert_eq!(parse_utc(&utc(t)), Some(t), "{}", utc(t));
+        }
+        for bad in [
+            "2026-12-22 05:53:03Z",
+            "2026-12-22T05:53:03",
+            "2026-13-22T05:53:03Z",
+            "2026-12-22T24:00:00Z",
+            "2026-12-+2T05:53:03Z",
+            "1969-12-31T23:59:59Z",
+            "",
+        ] {
+            assert_eq!(parse_utc(bad), None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn the_last_stretch_is_the_last_row() {
+        let dir = std::env::temp_dir().join(format!("dembpo-prov-last-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(last_stretch(&dir), None);
+        std::fs::write(
+            dir.join(FILE),
+            format!(
+                "{HEADER}\n2026-12-22T05:53:03Z,resume,32335,0.1.0,e5587ef19b6f,vm,AMD EPYC,avx2+fma,1\n\
+                 2026-12-22T06:55:28Z,resume,36750,0.1.0,e5587ef19b6f,vm,\"Xeon, 2.1GHz\",avx512,1\n"
+            ),
+        )
+        .unwrap();
+        // `date -u -d 2026-12-22T06:55:28Z +%s`
+        let at = UNIX_EPOCH + Duration::from_secs(1_797_922_528);
+        assert_eq!(last_stretch(&dir), Some((at, 36_750)));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
