@@ -25,8 +25,8 @@ pub enum ExperimentCommand {
 
 #[derive(Debug, Subcommand)]
 pub enum Action {
-    /// Each run's state (pending, running, done, failed, interrupted), its Slurm job and its last
-    /// evaluation.
+    /// Each run's state (pending, running, done, failed, interrupted), its Slurm job, its newest
+    /// step, the time a running run still needs at its recent pace, and its last evaluation.
     Status {
         /// The experiment folder (its --out).
         dir: PathBuf,
