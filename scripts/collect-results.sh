@@ -11,7 +11,9 @@
 # with the options given (e.g. --at 25000,50000,100000
 # --thresholds 1000,2000,3000 --published "MBPO, authors' runs (Hopper-v2)=results/published/mbpo-hopper-v2.csv").
 # Run folders may be symbolic links (to pick and name runs from several places). Rerunning it
-# replaces the copies, so a study still running can be collected again later.
+# replaces the copies, so a study still running can be collected again later. The options are
+# kept in results/STUDY/plot-args, from which scripts/replot-results.sh regenerates the study's
+# tables and curves without the run folders.
 set -euo pipefail
 
 if [[ $# -lt 2 ]]; then
@@ -55,4 +57,6 @@ bin="$root/target/release/dembpo"
 if [[ ! -x "$bin" ]]; then
   cargo build --release --locked -p dembpo --manifest-path "$root/Cargo.toml"
 fi
+# the options, one per line, so that scripts/replot-results.sh regenerates the same tables
+printf '%s\n' "$@" > "$dest/plot-args"
 "$bin" plot "$dest" --out "$dest" "$@"

@@ -61,6 +61,9 @@ cargo test --workspace --locked
 # core/ci-freestanding.sh (bare-metal build, no allocator symbols, the C program against
 # include/dembpo.h) runs inside the workspace tests, from tests/core_capi.rs.
 
+step "results/: every committed study's table regenerates from its committed files"
+scripts/replot-results.sh --check
+
 step "core: replay every input the weight-parser fuzzer ever crashed on"
 cargo test --manifest-path core/fuzz/Cargo.toml --locked
 
