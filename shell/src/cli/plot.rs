@@ -31,7 +31,7 @@ pub struct PlotArgs {
     pub reference_label: String,
     /// A published learning curve to draw beside the runs (dashed, with its band) and quote in
     /// the table, as LABEL=FILE; FILE is a CSV with the columns step,mean,low,high (e.g.
-    /// `--published "MBPO paper (Hopper-v2)=results/published/mbpo-hopper-v2.csv"`). Repeatable.
+    /// `--published "MBPO (Hopper-v2)=results/published/mbpo-hopper-v2.csv"`). Repeatable.
     #[arg(long, value_name = "LABEL=FILE", value_parser = labelled_file)]
     pub published: Vec<(String, PathBuf)>,
     /// Cut every curve after this env step, or at the last step all runs reached (`common`), so
