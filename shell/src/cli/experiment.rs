@@ -16,5 +16,6 @@ mod plan;
 mod run;
 mod slurm;
 mod status;
+mod time_left;
 
 pub use status::{ExperimentCommand, run_command};

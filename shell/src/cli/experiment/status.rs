@@ -3,7 +3,7 @@
 //! and from the run folders and their logs), and the plots and table once every run is done.
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, SystemTime};
+use std::time::SystemTime;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
@@ -12,6 +12,7 @@ use dembpo::slurm::queue::{self, Queued};
 
 use super::plan::{ExperimentArgs, Plan, PlannedRun, log_path, planned_runs, report, study_name};
 use super::slurm::{self as backend, Submission};
+use super::time_left::time_left;
 use crate::cli::errors::bad_input;
 
 /// `dembpo experiment`: run a study (`<STUDY> --steps N …`), or look at one (`status DIR`,
@@ -26,7 +27,7 @@ pub enum ExperimentCommand {
 #[derive(Debug, Subcommand)]
 pub enum Action {
     /// Each run's state (pending, running, done, failed, interrupted), its Slurm job, its newest
-    /// step, the time a running run still needs at its recent pace, and its last evaluation.
+    /// step, the time it still needs at its recent pace, and its last evaluation.
     Status {
         /// The experiment folder (its --out).
         dir: PathBuf,
@@ -234,38 +235,6 @@ fn progress(dir: &Path) -> (Option<u64>, String) {
     (step, eval)
 }
 
-/// A running run's stretch must be this old before its pace is trusted for [`time_left`].
-const PACE_AFTER: Duration = Duration::from_secs(600);
-
-/// How long a running run at `step` needs to reach `total` at its pace since its newest start
-/// or resume (`provenance.csv`), as `8.4h` or `35m`; `-` when that stretch is younger than
-/// [`PACE_AFTER`] or has made no step. The pace includes whatever shares the cores with it; a
-/// model-based run's rounds also grow slower with its data, so this is a lower bound.
-fn time_left(dir: &Path, step: u64, total: u64, now: SystemTime) -> String {
-    let Some((since, from)) = dembpo::rl::provenance::last_stretch(dir) else {
-        return "-".into();
-    };
-    let Ok(elapsed) = now.duration_since(since) else {
-        return "-".into();
-    };
-    if elapsed < PACE_AFTER || step <= from {
-        return "-".into();
-    }
-    let secs = elapsed.as_secs_f64() * total.saturating_sub(step) as f64 / (step - from) as f64;
-    duration_words(secs)
-}
-
-/// `secs` as whole minutes below an hour, else hours to one decimal (days past 99 h).
-fn duration_words(secs: f64) -> String {
-    if secs < 3600.0 {
-        format!("{}m", (secs / 60.0).ceil() as u64)
-    } else if secs < 99.0 * 3600.0 {
-        format!("{:.1}h", secs / 3600.0)
-    } else {
-        format!("{:.0}d", secs / 86_400.0)
-    }
-}
-
 /// The step of a run's newest checkpoint, the one it resumes from.
 fn newest_checkpoint(dir: &Path) -> Option<u64> {
     let list = dembpo::checkpoint::list(&dir.join(dembpo::checkpoint::DIR)).ok()?;
@@ -359,7 +328,9 @@ fn status(dir: &Path) -> anyhow::Result<()> {
     for s in &all {
         let (step, eval) = progress(&s.run.dir);
         let left = match (&s.state, step) {
-            (State::Running, Some(step)) => time_left(&s.run.dir, step, plan.steps, now),
+            (State::Running | State::Interrupted, Some(step)) => {
+                time_left(&s.run.dir, step, plan.steps, s.state == State::Running, now)
+            }
             _ => "-".to_string(),
         };
         let step = step.map_or("-".to_string(), |s| s.to_string());
@@ -505,39 +476,6 @@ mod tests {
         )
         .unwrap();
         assert_eq!(progress(&dir).0, Some(37_250));
-        std::fs::remove_dir_all(&dir).unwrap();
-    }
-
-    /// The time left follows the pace since the newest (re)start, and is only given once that
-    /// stretch is 10 minutes old and has made steps.
-    #[test]
-    fn time_left_at_the_pace_since_the_last_start() {
-        let dir = std::env::temp_dir().join(format!("dembpo-left-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        // 2026-12-22T06:55:28Z (`date -u -d … +%s`)
-        let since = SystemTime::UNIX_EPOCH + Duration::from_secs(1_797_922_528);
-        assert_eq!(
-            time_left(&dir, 37_000, 100_000, since),
-            "-",
-            "no provenance"
-        );
-        std::fs::write(
-            dir.join(dembpo::rl::provenance::FILE),
-            "utc,event,step,version,commit,host,cpu,gemm,threads\n\
-             2026-12-22T06:55:28Z,resume,36750,0.1.0,e5587ef19b6f,vm,AMD EPYC,avx2+fma,1\n",
-        )
-        .unwrap();
-        let hour = Duration::from_secs(3600);
-        // 1 250 steps in an hour, 62 000 to go: 49.6 h
-        assert_eq!(time_left(&dir, 38_000, 100_000, since + hour), "49.6h");
-        // 36 000 steps in an hour, 1 250 to go: 2.08 min, shown as 3m
-        assert_eq!(time_left(&dir, 72_750, 74_000, since + hour), "3m");
-        assert_eq!(time_left(&dir, 36_800, 1_000_000, since + hour), "803d");
-        // too young, no step yet, a clock behind the file
-        assert_eq!(time_left(&dir, 38_000, 100_000, since + hour / 10), "-");
-        assert_eq!(time_left(&dir, 36_750, 100_000, since + hour), "-");
-        assert_eq!(time_left(&dir, 38_000, 100_000, since - hour), "-");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
