@@ -37,7 +37,7 @@ LAYERS = [
     ("rl::learner",),
     ("rl::learners",),
     ("rl::eval", "rl::resume", "rl::fault", "rl::run_weights"),
-    ("rl::observer",),
+    ("rl::observer", "rl::budget"),
     ("rl::train",),
     ("rl::checkpoint_export", "rl"),
     ("firmware", "report", "slurm"),

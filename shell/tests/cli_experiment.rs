@@ -37,6 +37,10 @@ fn experiment(out: &Path) -> Command {
 }
 
 fn experiment_with_seeds(out: &Path, seeds: u64) -> Command {
+    experiment_sized(out, seeds, 300)
+}
+
+fn experiment_sized(out: &Path, seeds: u64, steps: u64) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_dembpo"));
     c.args([
         "experiment",
@@ -46,7 +50,7 @@ fn experiment_with_seeds(out: &Path, seeds: u64) -> Command {
         "--seeds",
         &seeds.to_string(),
         "--steps",
-        "300",
+        &steps.to_string(),
         "--jobs",
         "1",
     ])
@@ -281,7 +285,46 @@ fn interrupted_experiment_resumes_and_plots() {
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("with 3 seeds; seeds can be added"), "{err}");
+
+    // A larger budget: every run trains on from its end, to the bytes of a run started with it.
+    let o = experiment_sized(&out, 3, 500).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    assert!(stderr.contains("from 300 to 500 steps per run"), "{stderr}");
+    assert!(stdout.contains("= 6 runs (0 already done)"), "{stdout}");
+    assert!(stderr.contains("training finished run"), "{stderr}");
+    let direct = tmp("direct-500");
+    let mut train = Command::new(env!("CARGO_BIN_EXE_dembpo"));
+    train
+        .args(["train", "--algo", "mbpo", "--env", "InvertedPendulum-v5"])
+        .args(["--steps", "500", "--seed", "1", "--quiet"])
+        .args(["--out", direct.to_str().unwrap()])
+        .args(TINY);
+    let o = train.output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for file in ["eval.csv", "progress.csv", "model.csv"] {
+        assert_eq!(
+            std::fs::read(out.join("mbpo/seed1").join(file)).unwrap(),
+            std::fs::read(direct.join(file)).unwrap(),
+            "{file} of the raised run and of the 500-step run"
+        );
+    }
+    let table = std::fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(
+        table.contains(" | 500 |"),
+        "the table ends at the new budget: {table}"
+    );
+    // and a budget is never lowered
+    let o = experiment_sized(&out, 3, 300).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("with 500 steps per run; the budget can be raised (--steps 500 or more)"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&direct);
 }
 
 #[test]

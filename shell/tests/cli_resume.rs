@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::assert_same_outputs;
+use common::{DEMBPO, assert_same_outputs};
 
 fn dembpo_bin() -> String {
     std::env::var("DEMBPO_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_dembpo").to_string())
@@ -47,42 +47,6 @@ const SAC: &[&str] = &[
     "sac.hidden=[64,64]",
     "--set",
     "sac.batch_size=128",
-];
-
-/// DEMBPO (both ensembles, the reverse policy, stage 2, adaptive rollouts) with small networks.
-const DEMBPO: &[&str] = &[
-    "--algo",
-    "dembpo",
-    "--env",
-    "InvertedPendulum-v5",
-    "--steps",
-    "2500",
-    "--seed",
-    "1",
-    "--set",
-    "train.init_steps=250",
-    "--set",
-    "train.eval_interval=500",
-    "--set",
-    "train.eval_episodes=2",
-    "--set",
-    "train.checkpoint_interval=250",
-    "--set",
-    "sac.hidden=[32,32]",
-    "--set",
-    "sac.batch_size=64",
-    "--set",
-    "model_based.rollout_batch=400",
-    "--set",
-    "model_based.updates_per_step=2",
-    "--set",
-    "model_based.model_hidden=[32,32]",
-    "--set",
-    "model_based.reverse_hidden=[32,32]",
-    "--set",
-    "model_based.max_model_epochs=3",
-    "--set",
-    "model_based.stage2_steps=5",
 ];
 
 /// BMPO with its MPC of the real actions on (3 model steps, 16 candidates), on DEMBPO's small
@@ -475,7 +439,9 @@ fn resume_refuses_what_it_cannot_continue() {
     let o = resume(&done, &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
-        stderr(&o).contains("finished at step 5000; nothing to resume"),
+        stderr(&o).contains(
+            "finished at step 5000; nothing to resume (to train it further: dembpo train --resume"
+        ),
         "{}",
         stderr(&o)
     );
@@ -512,9 +478,9 @@ fn resume_refuses_what_it_cannot_continue() {
         "{}",
         stderr(&o)
     );
-    // --resume takes no other setting.
+    // --resume takes no other setting but --steps (shell/tests/cli_budget.rs).
     let o = Command::new(dembpo_bin())
-        .args(["train", "--resume", dir.to_str().unwrap(), "--steps", "5"])
+        .args(["train", "--resume", dir.to_str().unwrap(), "--seed", "5"])
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2));

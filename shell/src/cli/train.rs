@@ -9,7 +9,8 @@
 //! SIGINT, SIGTERM or SIGUSR1 (then the run stops with exit code 130, 143 or 138; a second signal
 //! exits at once, leaving the checkpoints already written intact; SIGUSR1 is what a Slurm job
 //! asks for before its time limit). `--resume DIR` continues a run from its newest checkpoint,
-//! byte for byte as if it had never stopped. A finished run writes `.complete` last.
+//! byte for byte as if it had never stopped; with `--steps N` it raises the run's budget first,
+//! so that a finished run trains on (`rl::budget`). A finished run writes `.complete` last.
 //! `--continue` (with `--out`) is for schedulers that start the same task again: it starts the
 //! run, continues it, or does nothing if it has finished (see `continue_run`).
 //!
@@ -32,7 +33,7 @@ use dembpo::rl::provenance;
 use dembpo::rl::run_dir::{RunDir, RunDirError};
 use dembpo::rl::run_lock::{RunLock, RunLockError};
 use dembpo::rl::tensorboard::TensorBoard;
-use dembpo::rl::{error, resume, train};
+use dembpo::rl::{budget, error, resume, train};
 
 use super::bar::Bar;
 use super::errors::bad_input;
@@ -80,9 +81,10 @@ pub struct TrainArgs {
     #[arg(long, value_name = "SECS", value_parser = progress_line::parse_secs)]
     pub progress_every: Option<f64>,
     /// Continue the run in DIR from its newest checkpoint. Its configuration comes from the
-    /// checkpoint, so no other setting may be given.
+    /// checkpoint, so no other setting may be given but --steps, which raises the run's budget
+    /// (finished or not) so that it trains on to that many steps.
     #[arg(long, value_name = "DIR", conflicts_with_all = [
-        "algo", "env", "steps", "seed", "lambda", "rollout", "config", "sets", "out"
+        "algo", "env", "seed", "lambda", "rollout", "config", "sets", "out"
     ])]
     pub resume: Option<PathBuf>,
     /// With --resume: the checkpoint to continue from (default: the newest in DIR/checkpoints).
@@ -277,10 +279,13 @@ fn start(
     run_training(&config, &mut run, env.as_mut(), &start, &control)
 }
 
-/// `--resume DIR [--checkpoint FILE]`.
+/// `--resume DIR [--checkpoint FILE] [--steps N]`.
 fn resume(args: &TrainArgs, dir: &Path, fault: Option<fault::Fault>) -> anyhow::Result<()> {
     // another process training in DIR is said first (its checkpoints are moving under us)
     RunLock::check_free(dir).map_err(lock_error)?;
+    if let Some(steps) = args.steps {
+        raise_budget(dir, steps)?;
+    }
     let ckpt_dir = dir.join(dembpo::checkpoint::DIR);
     let path = match &args.checkpoint {
         Some(p) => p.clone(),
@@ -298,14 +303,33 @@ fn resume(args: &TrainArgs, dir: &Path, fault: Option<fault::Fault>) -> anyhow::
         },
     };
     let point = resume::ResumePoint::read(&path).map_err(|e| bad_input(e.to_string()))?;
-    if point.meta.finished {
-        return Err(bad_input(format!(
-            "the run in {} finished at step {}; nothing to resume",
-            dir.display(),
-            point.meta.step
-        )));
-    }
     resume_from(point, dir, args, fault)
+}
+
+/// Raises the budget of the run in `dir` to `steps` (`rl::budget`), saying so.
+fn raise_budget(dir: &Path, steps: u64) -> anyhow::Result<()> {
+    use dembpo::rl::budget::BudgetError;
+    match budget::raise(dir, steps) {
+        // said even with --quiet: a log should show where the budget changed
+        Ok(Some(r)) => eprintln!(
+            "raising the budget of {} from {} to {} steps",
+            dir.display(),
+            r.from,
+            r.to
+        ),
+        Ok(None) => {}
+        Err(e @ (BudgetError::Lower { .. } | BudgetError::StoppedAtTarget { .. })) => {
+            return Err(bad_input(e.to_string()));
+        }
+        Err(BudgetError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
+            return Err(bad_input(format!(
+                "nothing to resume: {} holds no run (no config.toml)",
+                dir.display()
+            )));
+        }
+        Err(e) => return Err(anyhow::Error::new(e)),
+    }
+    Ok(())
 }
 
 /// Continues the run in `dir` from `point` (a checkpoint of it that is not its final one).
@@ -320,27 +344,51 @@ fn resume_from(
     let config_path = dir.join("config.toml");
     let on_disk = std::fs::read_to_string(&config_path)
         .map_err(|e| bad_input(format!("cannot read {}: {e}", config_path.display())))?;
-    if on_disk != point.meta.config {
-        return Err(bad_input(format!(
-            "{} differs from the configuration of checkpoint {}: the folder holds a different run",
-            config_path.display(),
-            path.display()
-        )));
-    }
-    let config: config::TrainConfig = toml::from_str(&point.meta.config)
+    let theirs: config::TrainConfig = toml::from_str(&point.meta.config)
         .map_err(|e| bad_input(format!("checkpoint {}: {e}", path.display())))?;
+    // the folder's configuration is the checkpoint's, or the same with its budget raised
+    let raised = on_disk != point.meta.config;
+    let config = if raised {
+        toml::from_str::<config::TrainConfig>(&on_disk)
+            .ok()
+            .filter(|ours| budget::is_raised(ours, &theirs))
+            .ok_or_else(|| {
+                bad_input(format!(
+                    "{} differs from the configuration of checkpoint {}: the folder holds a different run",
+                    config_path.display(),
+                    path.display()
+                ))
+            })?
+    } else {
+        theirs.clone()
+    };
     config.validate().map_err(config_error)?;
+    if !budget::can_continue(&point.meta, config.steps) {
+        let step = point.meta.step;
+        return Err(bad_input(if point.meta.finished && step < theirs.steps {
+            format!(
+                "the run in {} stopped at step {step} when its evaluation reached train.stop_at_return; nothing to resume",
+                dir.display()
+            )
+        } else {
+            format!(
+                "the run in {} finished at step {step}; nothing to resume (to train it further: dembpo train --resume {} --steps N, with N above {step})",
+                dir.display(),
+                dir.display()
+            )
+        }));
+    }
     let mut env = config.make_env()?;
     let memory_line = check_memory(&config, env.spec(), true)?;
     let progress_every = progress_line::interval(args.progress_every, quiet)?;
     let _lock = RunLock::acquire(dir).map_err(lock_error)?;
     let mut run = RunDir::reopen(dir, point.meta.csv.clone())?;
-    provenance::record(
-        dir,
-        provenance::Event::Resume,
-        point.meta.step,
-        config.threads,
-    )?;
+    let event = if raised {
+        provenance::Event::Extend
+    } else {
+        provenance::Event::Resume
+    };
+    provenance::record(dir, event, point.meta.step, config.threads)?;
     if !quiet {
         println!(
             "resuming {} from {} (step {} of {})",

@@ -13,13 +13,15 @@
 //! 7. [`eval`], [`resume`], [`fault`], [`run_weights`]: evaluation, checkpoint metadata and
 //!    `--resume`, fault injection for tests, and the weight folders a run leaves while it trains
 //!    (`weights/latest/` with each checkpoint, `weights/best/` at each new best evaluation);
-//! 8. [`train`]: the interaction loop; [`checkpoint_export`]: a checkpoint's networks.
+//! 8. [`budget`]: a finished run's budget raised, so that it trains on (`--resume --steps`);
+//! 9. [`train`]: the interaction loop; [`checkpoint_export`]: a checkpoint's networks.
 //!
 //! Beside them, [`run_lock`] (one writer per run folder), [`provenance`] (which binary, host and
 //! CPU made each stretch of a run), [`tensorboard`] (the CSV logs' rows as
 //! TensorBoard event files, a sink of [`run_dir`]) and [`memory`] (what a configuration will
 //! allocate, checked before it does).
 
+pub mod budget;
 pub mod checkpoint_export;
 pub mod config;
 pub mod error;

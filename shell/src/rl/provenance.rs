@@ -1,6 +1,7 @@
 //! Where each stretch of a run came from: `provenance.csv` in the run folder gets one row per
-//! start and per resume, with the time, the step it started from, the dembpo version and commit,
-//! the host, the CPU, the GEMM kernel and the thread count.
+//! start and per resume (`extend` for a resume that raised the budget), with the time, the step
+//! it started from, the dembpo version and commit, the host, the CPU, the GEMM kernel and the
+//! thread count.
 //!
 //! A run repeats to the byte only with the same binary on the same kind of CPU (the kernels
 //! round differently), so a run resumed elsewhere is no longer the run its `config.toml` alone
@@ -30,6 +31,8 @@ pub const COMMIT: &str = env!("DEMBPO_GIT_COMMIT");
 pub enum Event {
     Start,
     Resume,
+    /// A resume that raised the run's budget (`rl::budget`).
+    Extend,
 }
 
 impl Event {
@@ -37,6 +40,7 @@ impl Event {
         match self {
             Event::Start => "start",
             Event::Resume => "resume",
+            Event::Extend => "extend",
         }
     }
 }

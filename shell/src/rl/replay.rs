@@ -466,13 +466,6 @@ impl crate::checkpoint::Persist for Pool {
     ) -> Result<(), crate::checkpoint::CheckpointError> {
         use crate::checkpoint::CheckpointError;
         let capacity = r.usize("capacity")?;
-        if capacity != self.capacity {
-            return Err(CheckpointError::Length {
-                name: "capacity".into(),
-                expected: self.capacity,
-                got: capacity,
-            });
-        }
         let (len, head) = (r.usize("len")?, r.usize("head")?);
         let window = r.usize("window")?;
         if window > capacity {
@@ -481,7 +474,6 @@ impl crate::checkpoint::Persist for Pool {
                 reason: format!("{window} exceeds the capacity {capacity}"),
             });
         }
-        self.window = window;
         if len > capacity || head >= capacity.max(1) || (len < capacity && head != len) {
             return Err(CheckpointError::Invalid {
                 name: "len/head".into(),
@@ -490,8 +482,24 @@ impl crate::checkpoint::Persist for Pool {
                 ),
             });
         }
+        // A smaller saved ring is a run whose budget was raised (`rl::budget`): its capacity was
+        // its budget, so it never wrapped and its slots are in storage order, as this larger
+        // ring's are at the same step. Anything else must be the same ring.
+        let grows = capacity < self.capacity && head == len % capacity.max(1);
+        if capacity != self.capacity && !grows {
+            return Err(CheckpointError::Length {
+                name: "capacity".into(),
+                expected: self.capacity,
+                got: capacity,
+            });
+        }
+        self.window = if window == capacity {
+            self.capacity
+        } else {
+            window
+        };
         self.len = len;
-        self.head = head;
+        self.head = if grows { len } else { head };
         if !r.next_is("live_from") {
             // every stored transition (also what checkpoints before the live-only layout hold)
             return self.load_rows(r, "", 0..len);
@@ -756,5 +764,65 @@ mod tests {
         let mut q = Pool::new(dims, 10);
         let e = q.load_state(&mut StateReader::new(&bytes)).unwrap_err();
         assert!(e.to_string().contains("starts at slot 3, not 2"), "{e}");
+    }
+
+    /// A run whose budget is raised resumes its `D_env`, sized for the old budget, into a ring
+    /// sized for the new one: filled to the brim or not, it then holds and draws what a ring of
+    /// the larger size would after the same pushes. A ring that wrapped cannot grow.
+    #[test]
+    fn a_checkpoint_of_an_unwrapped_ring_loads_into_a_larger_one() {
+        use crate::checkpoint::{Persist, StateReader, StateWriter};
+        let dims = TransitionDims { obs: 2, act: 1 };
+        let fill = |p: &mut Pool, ks: std::ops::Range<u32>| {
+            for k in ks {
+                let obs = [k as f32, 0.5];
+                let next = [k as f32 + 1.0, 0.5];
+                p.push(Transition {
+                    obs: &obs,
+                    action: &[0.1],
+                    reward: k as f32,
+                    next_obs: &next,
+                    terminated: k % 7 == 0,
+                })
+                .unwrap();
+            }
+        };
+        for (small, pushed) in [(6, 6), (6, 4)] {
+            let mut old = Pool::new(dims, small);
+            fill(&mut old, 0..pushed);
+            let mut w = StateWriter::new();
+            old.save_state(&mut w);
+            let bytes = w.into_payload();
+            let mut grown = Pool::new(dims, 10);
+            let mut r = StateReader::new(&bytes);
+            grown.load_state(&mut r).unwrap();
+            r.finish().unwrap();
+            let mut direct = Pool::new(dims, 10);
+            fill(&mut direct, 0..pushed);
+            fill(&mut grown, pushed..pushed + 3);
+            fill(&mut direct, pushed..pushed + 3);
+            assert_eq!(
+                (grown.len(), grown.window_len()),
+                (pushed as usize + 3, pushed as usize + 3)
+            );
+            assert_eq!(grown.rewards(), direct.rewards());
+            assert_eq!(grown.observations(), direct.observations());
+            let (mut a, mut b) = (
+                Xoshiro256PlusPlus::seed_from_u64(4),
+                Xoshiro256PlusPlus::seed_from_u64(4),
+            );
+            for _ in 0..100 {
+                assert_eq!(grown.sample_index(&mut a), direct.sample_index(&mut b));
+            }
+        }
+        let mut wrapped = Pool::new(dims, 6);
+        fill(&mut wrapped, 0..8);
+        let mut w = StateWriter::new();
+        wrapped.save_state(&mut w);
+        let bytes = w.into_payload();
+        let e = Pool::new(dims, 10)
+            .load_state(&mut StateReader::new(&bytes))
+            .unwrap_err();
+        assert!(e.to_string().contains("capacity"), "{e}");
     }
 }

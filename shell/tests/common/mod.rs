@@ -125,3 +125,40 @@ pub fn assert_same_outputs(a: &Path, b: &Path) {
         );
     }
 }
+
+/// DEMBPO (both ensembles, the reverse policy, stage 2, adaptive rollouts) with small networks:
+/// 2 500 steps on InvertedPendulum-v5, checkpoints every 250, evaluations every 500.
+pub const DEMBPO: &[&str] = &[
+    "--algo",
+    "dembpo",
+    "--env",
+    "InvertedPendulum-v5",
+    "--steps",
+    "2500",
+    "--seed",
+    "1",
+    "--set",
+    "train.init_steps=250",
+    "--set",
+    "train.eval_interval=500",
+    "--set",
+    "train.eval_episodes=2",
+    "--set",
+    "train.checkpoint_interval=250",
+    "--set",
+    "sac.hidden=[32,32]",
+    "--set",
+    "sac.batch_size=64",
+    "--set",
+    "model_based.rollout_batch=400",
+    "--set",
+    "model_based.updates_per_step=2",
+    "--set",
+    "model_based.model_hidden=[32,32]",
+    "--set",
+    "model_based.reverse_hidden=[32,32]",
+    "--set",
+    "model_based.max_model_epochs=3",
+    "--set",
+    "model_based.stage2_steps=5",
+];

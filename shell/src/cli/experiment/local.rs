@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use indicatif::ProgressBar;
 
-use super::plan::{ExperimentArgs, Variant, log_path, train_args};
+use super::plan::{ExperimentArgs, Variant, is_done, log_path, train_args};
 use crate::cli::errors::bad_input;
 
 pub(super) struct Job {
@@ -44,17 +44,23 @@ pub(super) fn plan_jobs(
     for v in variants {
         for seed in 0..args.seeds {
             let dir = out.join(v.label).join(format!("seed{seed}"));
-            if dembpo::rl::run_dir::is_complete(&dir) {
+            if is_done(&dir, args.steps) {
                 skipped += 1;
                 continue;
             }
             let checkpoints =
                 dembpo::checkpoint::list(&dir.join(dembpo::checkpoint::DIR)).unwrap_or_default();
             if let Some((step, _)) = checkpoints.last() {
+                let what = if dembpo::rl::run_dir::is_complete(&dir) {
+                    "training finished run"
+                } else {
+                    "resuming interrupted run"
+                };
                 eprintln!(
-                    "resuming interrupted run {} from its checkpoint at step {step}",
+                    "{what} {} from its checkpoint at step {step}",
                     dir.display()
                 );
+                // --steps raises the run's budget when the experiment's was raised
                 queue.push_back(Job {
                     label: v.label,
                     seed,
@@ -62,6 +68,8 @@ pub(super) fn plan_jobs(
                         "train".into(),
                         "--resume".into(),
                         dir.display().to_string(),
+                        "--steps".into(),
+                        args.steps.to_string(),
                         "--quiet".into(),
                     ],
                     dir,

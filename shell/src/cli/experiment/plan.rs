@@ -158,30 +158,50 @@ pub(super) fn check_or_write_plan(out: &Path, plan: &Plan) -> anyhow::Result<()>
             .with_context(|| format!("cannot read {}", path.display()))?;
         let old: Plan = toml::from_str(&text)
             .map_err(|e| bad_input(format!("{} is not an experiment plan: {e}", path.display())))?;
-        let same_but_seeds = Plan {
+        let same_but_size = Plan {
             seeds: plan.seeds,
+            steps: plan.steps,
             ..old.clone()
         } == *plan;
-        if same_but_seeds && plan.seeds > old.seeds {
-            // More seeds of the same experiment: the runs it has are kept, the new seeds are added.
-            std::fs::write(&path, toml::to_string(plan)?)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-            eprintln!(
-                "adding seeds {}..{} to the experiment in {}; its {} seed(s) are kept",
-                old.seeds,
-                plan.seeds - 1,
-                out.display(),
-                old.seeds
-            );
-            return Ok(());
-        }
-        if same_but_seeds && plan.seeds < old.seeds {
+        if same_but_size && plan.seeds < old.seeds {
             return Err(bad_input(format!(
                 "{} holds this experiment with {} seeds; seeds can be added (--seeds {} or more) but not taken away; choose another --out for fewer",
                 out.display(),
                 old.seeds,
                 old.seeds
             )));
+        }
+        if same_but_size && plan.steps < old.steps {
+            return Err(bad_input(format!(
+                "{} holds this experiment with {} steps per run; the budget can be raised (--steps {} or more) but not lowered; choose another --out for fewer",
+                out.display(),
+                old.steps,
+                old.steps
+            )));
+        }
+        if same_but_size && &old != plan {
+            // More seeds or more steps of the same experiment: the runs it has are kept, new
+            // seeds are added, and every run trains on to the new budget from where it is.
+            std::fs::write(&path, toml::to_string(plan)?)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            if plan.seeds > old.seeds {
+                eprintln!(
+                    "adding seeds {}..{} to the experiment in {}; its {} seed(s) are kept",
+                    old.seeds,
+                    plan.seeds - 1,
+                    out.display(),
+                    old.seeds
+                );
+            }
+            if plan.steps > old.steps {
+                eprintln!(
+                    "raising the experiment in {} from {} to {} steps per run; its runs train on from where they are",
+                    out.display(),
+                    old.steps,
+                    plan.steps
+                );
+            }
+            return Ok(());
         }
         if &old != plan {
             return Err(bad_input(format!(
@@ -206,6 +226,13 @@ pub(super) fn check_or_write_plan(out: &Path, plan: &Plan) -> anyhow::Result<()>
     std::fs::write(&path, toml::to_string(plan)?)
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
+}
+
+/// Whether the run in `dir` has finished with a budget of at least `steps` (a run finished at a
+/// smaller budget trains on when the experiment's is raised).
+pub(super) fn is_done(dir: &Path, steps: u64) -> bool {
+    dembpo::rl::run_dir::is_complete(dir)
+        && dembpo::rl::budget::read_config(dir).is_ok_and(|c| c.steps >= steps)
 }
 
 /// A run of the plan: its array index, variant, seed and folder.

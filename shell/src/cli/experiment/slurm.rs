@@ -13,7 +13,7 @@ use anyhow::Context;
 use dembpo::slurm::{self, Sbatch, queue, script};
 
 use super::plan::{
-    ExperimentArgs, Plan, PlannedRun, Variant, log_path, planned_runs, report, study_name,
+    ExperimentArgs, Plan, PlannedRun, Variant, is_done, log_path, planned_runs, report, study_name,
     train_args,
 };
 use crate::cli::errors::bad_input;
@@ -129,13 +129,10 @@ pub fn submit(
     let subs = submissions(&out)?;
     let jobs: Vec<u64> = subs.iter().map(|s| s.job).collect();
     let queued = queue::queued(&jobs)?;
-    let done = runs
-        .iter()
-        .filter(|r| dembpo::rl::run_dir::is_complete(&r.dir))
-        .count();
+    let done = runs.iter().filter(|r| is_done(&r.dir, plan.steps)).count();
     let waiting: Vec<usize> = runs
         .iter()
-        .filter(|r| !dembpo::rl::run_dir::is_complete(&r.dir))
+        .filter(|r| !is_done(&r.dir, plan.steps))
         .filter(|r| !queued.iter().any(|q| q.task == r.index))
         .map(|r| r.index)
         .collect();

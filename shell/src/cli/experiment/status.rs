@@ -7,10 +7,12 @@ use std::time::SystemTime;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use dembpo::rl::{run_dir, run_lock};
+use dembpo::rl::run_lock;
 use dembpo::slurm::queue::{self, Queued};
 
-use super::plan::{ExperimentArgs, Plan, PlannedRun, log_path, planned_runs, report, study_name};
+use super::plan::{
+    ExperimentArgs, Plan, PlannedRun, is_done, log_path, planned_runs, report, study_name,
+};
 use super::slurm::{self as backend, Submission};
 use super::time_left::time_left;
 use crate::cli::errors::bad_input;
@@ -165,7 +167,12 @@ fn local_state(dir: &Path) -> State {
     }
 }
 
-fn statuses(runs: &[PlannedRun], subs: &[Submission], queued: Option<&[Queued]>) -> Vec<RunStatus> {
+fn statuses(
+    runs: &[PlannedRun],
+    steps: u64,
+    subs: &[Submission],
+    queued: Option<&[Queued]>,
+) -> Vec<RunStatus> {
     runs.iter()
         .map(|r| {
             let sub = subs.iter().rev().find(|s| s.tasks.contains(&r.index));
@@ -174,7 +181,7 @@ fn statuses(runs: &[PlannedRun], subs: &[Submission], queued: Option<&[Queued]>)
                 .map(|q| q.id.clone())
                 .or_else(|| sub.map(|s| format!("{}_{}", s.job, r.index)));
             // the queue was read first: a run that left it and is not done will not be done
-            let state = if run_dir::is_complete(&r.dir) {
+            let state = if is_done(&r.dir, steps) {
                 State::Done
             } else if subs.is_empty() {
                 // a local experiment
@@ -259,7 +266,12 @@ fn experiment_status(dir: &Path) -> anyhow::Result<Overview> {
         Ok(q) => (Some(q), None),
         Err(e) => (None, Some(format!("Slurm's queue is unavailable: {e}"))),
     };
-    let runs = statuses(&planned_runs(dir, &plan), &subs, queued.as_deref());
+    let runs = statuses(
+        &planned_runs(dir, &plan),
+        plan.steps,
+        &subs,
+        queued.as_deref(),
+    );
     Ok(Overview {
         plan,
         subs,

@@ -2,14 +2,16 @@
 //! it likes (a Slurm array task after a requeue, a node failure, or a second submission) and
 //! that always does the right thing with the run folder:
 //!
-//! - finished (its `.complete` is there): nothing to do, exit 0;
+//! - finished (its `.complete` is there): nothing to do, exit 0, unless the flags give it a
+//!   larger budget (`--steps`, everything else the same): then it trains on from its end;
 //! - a checkpoint of this run: continue from the newest one that is not final (byte for byte as
 //!   if it had never stopped);
 //! - this run's `config.toml` but no checkpoint (stopped before its first one): start again;
 //! - no folder, or an empty one: start.
 //!
 //! A folder that holds another run (its `config.toml` differs from what the flags resolve to,
-//! the GEMM thread count aside, which changes no result) is refused and left as it is.
+//! the GEMM thread count aside, which changes no result, and a budget raised) is refused and
+//! left as it is.
 
 use std::path::Path;
 
@@ -17,7 +19,7 @@ use anyhow::Context;
 use dembpo::rl::config::TrainConfig;
 use dembpo::rl::run_dir::{self, COMPLETE};
 use dembpo::rl::run_lock::RunLock;
-use dembpo::rl::{fault, resume};
+use dembpo::rl::{budget, fault, resume};
 
 use super::{TrainArgs, lock_error, new_run_config, resume_from, start};
 use crate::cli::errors::bad_input;
@@ -27,7 +29,10 @@ pub(super) fn run(args: &TrainArgs, fault: Option<fault::Fault>) -> anyhow::Resu
         .out
         .as_deref()
         .expect("clap requires --out with --continue");
-    if run_dir::is_complete(dir) {
+    let (config, env) = new_run_config(args)?;
+    let config_path = dir.join("config.toml");
+    let raises = config_path.is_file() && raises_budget(&config_path, &config);
+    if run_dir::is_complete(dir) && !raises {
         let marker = std::fs::read_to_string(dir.join(COMPLETE)).unwrap_or_default();
         println!(
             "{}: {}; nothing to do",
@@ -39,11 +44,13 @@ pub(super) fn run(args: &TrainArgs, fault: Option<fault::Fault>) -> anyhow::Resu
     // a task still training in the folder (a requeue racing its predecessor) is refused before
     // anything is read or cleared
     RunLock::check_free(dir).map_err(lock_error)?;
-    let (config, env) = new_run_config(args)?;
-    let config_path = dir.join("config.toml");
     if config_path.is_file() {
-        check_same_run(dir, &config_path, &config)?;
-        if let Some(point) = newest_unfinished_checkpoint(dir)? {
+        if raises {
+            super::raise_budget(dir, config.steps)?;
+        } else {
+            check_same_run(dir, &config_path, &config)?;
+        }
+        if let Some(point) = newest_continuable_checkpoint(dir, config.steps)? {
             // said even with --quiet: a scheduler's log should show where each start began
             eprintln!(
                 "continuing {} from its checkpoint at step {}",
@@ -85,15 +92,35 @@ fn check_same_run(dir: &Path, config_path: &Path, config: &TrainConfig) -> anyho
     Ok(())
 }
 
-/// The newest checkpoint to continue from: not the final one (a run that wrote its final
-/// checkpoint but not its completion marker stopped while writing its weights; it repeats its
-/// last stretch from the one before), and readable (a damaged file is passed over, loudly).
-fn newest_unfinished_checkpoint(dir: &Path) -> anyhow::Result<Option<resume::ResumePoint>> {
+/// Whether the flags describe the run in the folder with a larger budget (`rl::budget`): then
+/// the run is raised to it and trains on, finished or not.
+fn raises_budget(config_path: &Path, config: &TrainConfig) -> bool {
+    let Some(theirs) = std::fs::read_to_string(config_path)
+        .ok()
+        .and_then(|t| toml::from_str::<TrainConfig>(&t).ok())
+    else {
+        return false;
+    };
+    let ours = TrainConfig {
+        threads: theirs.threads,
+        ..config.clone()
+    };
+    budget::is_raised(&ours, &theirs)
+}
+
+/// The newest checkpoint to continue from with a budget of `steps`: not a final one (a run
+/// that wrote its final checkpoint but not its completion marker stopped while writing its
+/// weights; it repeats its last stretch from the one before) unless the budget was raised past
+/// it, and readable (a damaged file is passed over, loudly).
+fn newest_continuable_checkpoint(
+    dir: &Path,
+    steps: u64,
+) -> anyhow::Result<Option<resume::ResumePoint>> {
     let ckpt_dir = dir.join(dembpo::checkpoint::DIR);
     let all = dembpo::checkpoint::list(&ckpt_dir).map_err(|e| bad_input(e.to_string()))?;
     for (_, path) in all.iter().rev() {
         match resume::ResumePoint::read(path) {
-            Ok(point) if !point.meta.finished => return Ok(Some(point)),
+            Ok(point) if budget::can_continue(&point.meta, steps) => return Ok(Some(point)),
             Ok(_) => {}
             Err(e) => eprintln!("passing over checkpoint {}: {e}", path.display()),
         }
