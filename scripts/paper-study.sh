@@ -4,17 +4,23 @@
 #
 #   scripts/paper-study.sh [RUNS_ROOT]         (default /work/runs; keep it outside the checkout)
 #
-# Phases, one after the other, each a `dembpo experiment` with one GEMM thread per run, niced,
-# evaluation every 1 000 steps (the preset) and a checkpoint every 5 000:
-#   1. mbpo, seeds 0-2, to 100 000 steps, all three at once   → RUNS_ROOT/compare-Hopper-v5
-#   2. dembpo, bmpo and sac, seeds 0-2, to 100 000, two at once → RUNS_ROOT/compare-Hopper-v5-rest
-#   3. dembpo-forward-only, seeds 0-2, to 100 000              → RUNS_ROOT/ablation-Hopper-v5
-#   4. sac, seed 0, to 300 000 (the paper's longer budget)     → RUNS_ROOT/sac-Hopper-v5-300k
-#   5. the ablation on Walker2d-v5 (mbpo, dembpo-no-constraint, dembpo-forward-only, dembpo),
-#      seeds 0-1, to 50 000                                   → RUNS_ROOT/ablation-Walker2d-v5
-#   6. the weighting study on Walker2d-v5, constant λ = 0.5 and inverted λ, seeds 0-1, to 50 000
-#      → RUNS_ROOT/weighting-Walker2d-v5; its third curve, λ decay, is phase 5's dembpo runs
-#      (`--lambda decay` is dembpo's default, so those runs are the same configuration)
+# The study goes breadth first, in budget stages, so that whenever it stops every variant has
+# been run to the same steps: each stage takes every run of its experiments to the stage's budget
+# (`dembpo experiment` with a larger --steps trains finished runs on from their ends, to the
+# bytes of runs started with that budget), then the next stage raises them again.
+#   Hopper-v5, 3 seeds, stages 25 000 → 50 000 → 100 000 steps:
+#     compare: dembpo, mbpo, bmpo and sac                     → RUNS_ROOT/compare-Hopper-v5
+#     ablation: dembpo-forward-only                           → RUNS_ROOT/ablation-Hopper-v5
+#   then sac, seed 0, to 300 000 (the paper's longer budget)   → RUNS_ROOT/sac-Hopper-v5-300k
+#   Walker2d-v5, 2 seeds, stages 25 000 → 50 000:
+#     the ablation (mbpo, dembpo-no-constraint, dembpo-forward-only, dembpo)
+#                                                             → RUNS_ROOT/ablation-Walker2d-v5
+#     the weighting study, constant λ = 0.5 and inverted λ     → RUNS_ROOT/weighting-Walker2d-v5
+#     (its third curve, λ decay, is the ablation's dembpo runs: `--lambda decay` is dembpo's
+#     default, so those runs are the same configuration)
+# Every experiment runs 3 runs at once with one GEMM thread each, niced, evaluating every 1 000
+# steps (the preset) and writing a checkpoint every 5 000. A stage an experiment has already
+# passed (its experiment.toml has a larger budget) is skipped.
 #
 # Every phase runs one frozen binary, so a run resumed in a later session continues byte for byte:
 # the first start records this checkout's commit in RUNS_ROOT/paper-study.commit and builds it in
@@ -22,9 +28,9 @@
 # when the folder is gone. If RUNS_ROOT itself is gone, the study starts again from the commit
 # checked out now. To move the study to a newer commit, stop it and write that commit into the
 # record: the runs then resume with its build. Do so only where the two binaries give the same
-# bytes for the steps the runs have made, and say so in results/README.md (done on 2026-12-22,
-# from 6928ed3 to a47349f and then e5587ef, before Hopper's first horizon step). Stop it with SIGTERM to its process group (`kill -TERM -<pgid>`): the runs
-# write their checkpoints first. SIGSTOP/SIGCONT the group to pause it for benchmarks and CI.
+# bytes for the steps the runs have made, and say so in results/README.md. Stop it with SIGTERM
+# to its process group (`kill -TERM -<pgid>`): the runs write their checkpoints first.
+# SIGSTOP/SIGCONT the group to pause it for benchmarks and CI.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 runs="${1:-/work/runs}"
@@ -64,18 +70,35 @@ echo "==> binary $bin (commit ${commit:0:12}), runs in $runs, $(date -u +%FT%TZ)
 
 every=(--set train.checkpoint_interval=5000)
 study() {
-  nice -n 19 "$bin" experiment "$@" "${every[@]}"
+  nice -n 19 "$bin" experiment "$@" "${every[@]}" --jobs 3
 }
-study compare --env Hopper-v5 --seeds 3 --steps 100000 --only mbpo --jobs 3 \
-  --out "$runs/compare-Hopper-v5"
-study compare --env Hopper-v5 --seeds 3 --steps 100000 --only dembpo,bmpo,sac --jobs 2 \
-  --out "$runs/compare-Hopper-v5-rest"
-study ablation --env Hopper-v5 --seeds 3 --steps 100000 --only dembpo-forward-only --jobs 2 \
-  --out "$runs/ablation-Hopper-v5"
-study compare --env Hopper-v5 --seeds 1 --steps 300000 --only sac --jobs 1 \
-  --out "$runs/sac-Hopper-v5-300k"
-study ablation --env Walker2d-v5 --seeds 2 --steps 50000 --jobs 2 \
-  --out "$runs/ablation-Walker2d-v5"
-study weighting --env Walker2d-v5 --seeds 2 --steps 50000 --only constant-0.5,inverted --jobs 2 \
-  --out "$runs/weighting-Walker2d-v5"
+# Runs one stage of an experiment: `stage STEPS OUT experiment-args…`, skipped when OUT's plan
+# already has a larger budget (a later stage has started there).
+stage() {
+  local steps="$1" out="$2"
+  shift 2
+  local plan="$out/experiment.toml" planned=0
+  if [[ -f "$plan" ]]; then
+    planned="$(sed -n 's/^steps = \([0-9]*\)$/\1/p' "$plan")"
+  fi
+  if (( ${planned:-0} > steps )); then
+    echo "==> $out is past $steps steps (its plan: $planned); skipping that stage"
+    return
+  fi
+  study "$@" --steps "$steps" --out "$out"
+}
+for steps in 25000 50000 100000; do
+  echo "==> Hopper-v5 stage: $steps steps ($(date -u +%FT%TZ))"
+  stage "$steps" "$runs/compare-Hopper-v5" compare --env Hopper-v5 --seeds 3 \
+    --only dembpo,mbpo,bmpo,sac
+  stage "$steps" "$runs/ablation-Hopper-v5" ablation --env Hopper-v5 --seeds 3 \
+    --only dembpo-forward-only
+done
+stage 300000 "$runs/sac-Hopper-v5-300k" compare --env Hopper-v5 --seeds 1 --only sac
+for steps in 25000 50000; do
+  echo "==> Walker2d-v5 stage: $steps steps ($(date -u +%FT%TZ))"
+  stage "$steps" "$runs/ablation-Walker2d-v5" ablation --env Walker2d-v5 --seeds 2
+  stage "$steps" "$runs/weighting-Walker2d-v5" weighting --env Walker2d-v5 --seeds 2 \
+    --only constant-0.5,inverted
+done
 echo "==> the study is complete ($(date -u +%FT%TZ)); collect it with scripts/collect-results.sh"
