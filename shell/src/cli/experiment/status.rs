@@ -7,7 +7,7 @@ use std::time::SystemTime;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use dembpo::rl::run_lock;
+use dembpo::rl::{run_dir, run_lock};
 use dembpo::slurm::queue::{self, Queued};
 
 use super::plan::{
@@ -167,6 +167,18 @@ fn local_state(dir: &Path) -> State {
     }
 }
 
+/// Why a run that finished is not done: the experiment's budget was raised past its end, and
+/// the experiment's next start trains it on. `None` for a run that has not finished.
+fn below_budget(dir: &Path, steps: u64) -> Option<String> {
+    if !run_dir::is_complete(dir) || run_lock::RunLock::is_held(dir).unwrap_or(false) {
+        return None;
+    }
+    let had = dembpo::rl::budget::read_config(dir).map_or(0, |c| c.steps);
+    Some(format!(
+        "finished at {had} steps, below the experiment's {steps}; running the experiment again trains it on"
+    ))
+}
+
 fn statuses(
     runs: &[PlannedRun],
     steps: u64,
@@ -181,17 +193,20 @@ fn statuses(
                 .map(|q| q.id.clone())
                 .or_else(|| sub.map(|s| format!("{}_{}", s.job, r.index)));
             // the queue was read first: a run that left it and is not done will not be done
+            let below = below_budget(&r.dir, steps);
             let state = if is_done(&r.dir, steps) {
                 State::Done
             } else if subs.is_empty() {
                 // a local experiment
-                local_state(&r.dir)
+                below.map_or_else(|| local_state(&r.dir), State::Pending)
             } else if let Some(q) = in_queue {
                 if q.is_running() {
                     State::Running
                 } else {
                     State::Pending(q.reason.clone())
                 }
+            } else if let Some(why) = below {
+                State::Pending(why)
             } else if queued.is_none() {
                 State::Unknown
             } else if sub.is_none() {
@@ -488,6 +503,29 @@ mod tests {
         )
         .unwrap();
         assert_eq!(progress(&dir).0, Some(37_250));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A run finished below a raised budget reads as pending, with why; one that has not
+    /// finished is left to the other states.
+    #[test]
+    fn a_run_below_a_raised_budget_is_pending() {
+        let dir = std::env::temp_dir().join(format!("dembpo-below-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let config = dembpo::rl::TrainConfig {
+            steps: 300,
+            ..Default::default()
+        };
+        std::fs::write(dir.join("config.toml"), toml::to_string(&config).unwrap()).unwrap();
+        assert_eq!(below_budget(&dir, 500), None, "not finished");
+        std::fs::write(dir.join(run_dir::COMPLETE), "finished at step 300\n").unwrap();
+        let why = below_budget(&dir, 500).unwrap();
+        assert!(
+            why.contains("finished at 300 steps, below the experiment's 500"),
+            "{why}"
+        );
+        assert!(!is_done(&dir, 500) && is_done(&dir, 300));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
