@@ -8,14 +8,11 @@ mod common;
 use std::path::Path;
 use std::process::{Command, Output};
 
-use common::{DEMBPO, assert_same_outputs, dembpo_bin, tmp};
+use common::{DEMBPO, assert_same_outputs, dembpo_bin, ok, replaced, stderr, tmp};
 
 /// DEMBPO's small run with its budget (2 500 in [`DEMBPO`]) replaced.
 fn dembpo_with(steps: &str) -> Vec<&str> {
-    let mut args = DEMBPO.to_vec();
-    let at = args.iter().position(|a| *a == "--steps").unwrap() + 1;
-    args[at] = steps;
-    args
+    replaced(DEMBPO, "2500", steps)
 }
 
 fn train(args: &[&str], extra: &[&str]) -> Output {
@@ -27,14 +24,6 @@ fn train(args: &[&str], extra: &[&str]) -> Output {
         .env_remove("DEMBPO_TEST_FAULT")
         .output()
         .expect("run dembpo")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn ok(o: &Output, what: &str) {
-    assert!(o.status.success(), "{what}: {}", stderr(o));
 }
 
 fn refused(o: &Output, message: &str) {

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{assert_same_outputs, dembpo_bin, tmp};
+use common::{assert_same_outputs, dembpo_bin, ok, replaced, stderr, tmp};
 
 /// SAC, small networks, checkpoints every 250 steps.
 const SAC: &[&str] = &[
@@ -41,40 +41,13 @@ const SAC: &[&str] = &[
 ];
 
 /// DEMBPO (model.csv, both ensembles) with small networks, checkpoints every 1000 steps.
-const DEMBPO: &[&str] = &[
-    "--algo",
-    "dembpo",
-    "--env",
-    "InvertedPendulum-v5",
-    "--steps",
-    "2500",
-    "--seed",
-    "1",
-    "--set",
-    "train.init_steps=250",
-    "--set",
-    "train.eval_interval=500",
-    "--set",
-    "train.eval_episodes=2",
-    "--set",
-    "train.checkpoint_interval=1000",
-    "--set",
-    "sac.hidden=[32,32]",
-    "--set",
-    "sac.batch_size=64",
-    "--set",
-    "model_based.rollout_batch=400",
-    "--set",
-    "model_based.updates_per_step=2",
-    "--set",
-    "model_based.model_hidden=[32,32]",
-    "--set",
-    "model_based.reverse_hidden=[32,32]",
-    "--set",
-    "model_based.max_model_epochs=3",
-    "--set",
-    "model_based.stage2_steps=5",
-];
+fn dembpo() -> Vec<&'static str> {
+    replaced(
+        common::DEMBPO,
+        "train.checkpoint_interval=250",
+        "train.checkpoint_interval=1000",
+    )
+}
 
 fn train(args: &[&str], out: &Path) -> Command {
     let mut c = Command::new(dembpo_bin());
@@ -93,14 +66,6 @@ fn resume(dir: &Path) -> Output {
         .env_remove("DEMBPO_TEST_FAULT")
         .output()
         .expect("run dembpo")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn ok(o: &Output, what: &str) {
-    assert!(o.status.success(), "{what}: {}", stderr(o));
 }
 
 fn newest_checkpoint(dir: &Path) -> Option<u64> {
@@ -183,7 +148,7 @@ fn tensorboard_reads_every_csv_scalar_also_after_a_kill_and_resume() {
     let python = tensorboard_python();
     let whole = tmp("monitor", "tb-whole");
     ok(
-        &train(DEMBPO, &whole).output().unwrap(),
+        &train(&dembpo(), &whole).output().unwrap(),
         "uninterrupted run",
     );
     let said = check_tensorboard(&python, &whole);
@@ -193,7 +158,7 @@ fn tensorboard_reads_every_csv_scalar_also_after_a_kill_and_resume() {
     // SIGKILL well after the checkpoint at step 1000, so that the event file holds events the
     // checkpoint does not: the resume must cut them and write them once.
     let killed = tmp("monitor", "tb-killed");
-    let mut child = train(DEMBPO, &killed)
+    let mut child = train(&dembpo(), &killed)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{DEMBPO, assert_same_outputs};
+use common::{DEMBPO, assert_same_outputs, ok, stderr};
 
 fn dembpo_bin() -> String {
     std::env::var("DEMBPO_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_dembpo").to_string())
@@ -84,14 +84,6 @@ fn resume(dir: &Path, extra: &[&str]) -> Output {
         .env_remove("DEMBPO_TEST_FAULT")
         .output()
         .expect("run dembpo")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn ok(o: &Output, what: &str) {
-    assert!(o.status.success(), "{what}: {}", stderr(o));
 }
 
 fn checkpoints(dir: &Path) -> Vec<PathBuf> {

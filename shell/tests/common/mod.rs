@@ -4,6 +4,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::process::Output;
 
 /// The binary under test: `$DEMBPO_BIN` when set (scripts/test.sh builds the release binary
 /// first and points it there: trainings run ≈ 3× faster than in the test profile, which keeps
@@ -162,3 +163,24 @@ pub const DEMBPO: &[&str] = &[
     "--set",
     "model_based.stage2_steps=5",
 ];
+
+/// `args` with the one element `old` replaced by `new` (e.g. a budget or a setting).
+pub fn replaced<'a>(args: &[&'a str], old: &str, new: &'a str) -> Vec<&'a str> {
+    let mut v = args.to_vec();
+    let at = v
+        .iter()
+        .position(|a| *a == old)
+        .unwrap_or_else(|| panic!("{old} not in {args:?}"));
+    v[at] = new;
+    v
+}
+
+/// A finished command's stderr, as text.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Asserts that the command succeeded, showing its stderr otherwise.
+pub fn ok(o: &Output, what: &str) {
+    assert!(o.status.success(), "{what}: {}", stderr(o));
+}
