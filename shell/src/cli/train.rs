@@ -50,7 +50,8 @@ pub struct TrainArgs {
     /// Gymnasium id, e.g. Hopper-v5 (see `dembpo env list`; default InvertedPendulum-v5).
     #[arg(long)]
     pub env: Option<String>,
-    /// Environment steps (default 100000).
+    /// Environment steps (default 100000). With --resume (or --continue), a budget larger than
+    /// the run's raises it, and the run trains on to it.
     #[arg(long, allow_negative_numbers = true, value_parser = at_least_one)]
     pub steps: Option<u64>,
     /// Seed of every random stream of the run (default 0).

@@ -64,10 +64,11 @@ pub struct ExperimentArgs {
     /// Gymnasium id.
     #[arg(long, default_value = "InvertedPendulum-v5")]
     pub env: String,
-    /// Seeds per variant (seeds 0..N).
+    /// Seeds per variant (seeds 0..N; more seeds on an experiment already in --out are added).
     #[arg(long, default_value_t = 3)]
     pub seeds: u64,
-    /// Env steps per run.
+    /// Env steps per run. Given a larger budget, an experiment already in --out trains each of
+    /// its runs on from where it is.
     #[arg(long)]
     pub steps: u64,
     /// Runs at once (default: the number of cores). Each run gets cores/jobs GEMM threads.
