@@ -68,6 +68,13 @@ if [[ ! -x "$bin" ]]; then
 fi
 echo "==> binary $bin (commit ${commit:0:12}), runs in $runs, $(date -u +%FT%TZ)"
 
+# `nice` orders processes only within one session's autogroup (Linux schedules autogroups, one
+# per session, as equals when sched_autogroup_enabled is 1), and the study is started in a
+# session of its own (setsid): lower the whole group, so that a build, a test suite or a
+# benchmark beside it gets the cores and the study takes what they leave.
+if [[ -w /proc/self/autogroup ]]; then
+  echo 19 > /proc/self/autogroup 2>/dev/null || true
+fi
 every=(--set train.checkpoint_interval=5000)
 study() {
   nice -n 19 "$bin" experiment "$@" "${every[@]}" --jobs 3
