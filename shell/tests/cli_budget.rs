@@ -137,3 +137,50 @@ fn a_run_that_stopped_at_its_target_return_is_not_raised() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// A finished run whose checkpoints were removed (to free the disk) has nothing to train on
+/// from: raising it is refused and the run is left as it was, never thrown away and started
+/// again, by `train --resume` and by an experiment alike.
+#[test]
+fn a_finished_run_without_checkpoints_is_kept_not_restarted() {
+    let out = tmp("budget", "no-checkpoints");
+    let experiment = |steps: &str| {
+        Command::new(dembpo_bin())
+            .args(["experiment", "compare", "--env", "InvertedPendulum-v5"])
+            .args([
+                "--seeds", "1", "--steps", steps, "--jobs", "1", "--only", "sac",
+            ])
+            .args(["--out", out.to_str().unwrap()])
+            .args([
+                "--set",
+                "train.init_steps=100",
+                "--set",
+                "train.eval_interval=100",
+            ])
+            .args([
+                "--set",
+                "train.eval_episodes=1",
+                "--set",
+                "sac.hidden=[32,32]",
+            ])
+            .output()
+            .expect("run dembpo")
+    };
+    ok(&experiment("300"), "the 300-step experiment");
+    let run = out.join("sac/seed0");
+    std::fs::remove_dir_all(run.join("checkpoints")).unwrap();
+    let eval = std::fs::read(run.join("eval.csv")).unwrap();
+    refused(
+        &experiment("500"),
+        "holds no checkpoint to train on from; remove it to run it again with the larger budget",
+    );
+    refused(
+        &train(&["--resume", run.to_str().unwrap(), "--steps", "500"], &[]),
+        "holds no checkpoint to train on from",
+    );
+    assert!(run.join(".complete").is_file());
+    assert_eq!(std::fs::read(run.join("eval.csv")).unwrap(), eval);
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(config.contains("steps = 300\n"), "{config}");
+    let _ = std::fs::remove_dir_all(out);
+}

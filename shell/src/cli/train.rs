@@ -319,7 +319,11 @@ fn raise_budget(dir: &Path, steps: u64) -> anyhow::Result<()> {
             r.to
         ),
         Ok(None) => {}
-        Err(e @ (BudgetError::Lower { .. } | BudgetError::StoppedAtTarget { .. })) => {
+        Err(
+            e @ (BudgetError::Lower { .. }
+            | BudgetError::StoppedAtTarget { .. }
+            | BudgetError::NoCheckpoint { .. }),
+        ) => {
             return Err(bad_input(e.to_string()));
         }
         Err(BudgetError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {

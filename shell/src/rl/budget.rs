@@ -29,6 +29,10 @@ pub enum BudgetError {
         "the run in {dir} stopped at step {step}, when its evaluation reached train.stop_at_return; a longer budget would not have stopped there, so it cannot be continued to one"
     )]
     StoppedAtTarget { dir: PathBuf, step: u64 },
+    #[error(
+        "the run in {dir} holds no checkpoint to train on from (its final one is needed to raise its budget); to run it again with the larger budget, remove the folder first"
+    )]
+    NoCheckpoint { dir: PathBuf },
     #[error("{path}: {reason}")]
     Config { path: PathBuf, reason: String },
     #[error("{what} {path}: {source}")]
@@ -99,15 +103,21 @@ pub fn raise(dir: &Path, steps: u64) -> Result<Option<Raised>, BudgetError> {
     if steps == had {
         return Ok(None);
     }
+    // the newest readable checkpoint is where the run goes on from (a damaged one is passed
+    // over, as resuming does); without one there is nothing to raise, and the folder is left as
+    // it is
     let ckpt_dir = dir.join(crate::checkpoint::DIR);
-    let newest = crate::checkpoint::list(&ckpt_dir)
-        .ok()
-        .and_then(|mut all| all.pop());
-    if let Some((_, path)) = newest
-        && let Ok(point) = super::resume::ResumePoint::read(&path)
-        && point.meta.finished
-        && point.meta.step < had
-    {
+    let all = crate::checkpoint::list(&ckpt_dir).unwrap_or_default();
+    let Some(point) = all
+        .iter()
+        .rev()
+        .find_map(|(_, path)| super::resume::ResumePoint::read(path).ok())
+    else {
+        return Err(BudgetError::NoCheckpoint {
+            dir: dir.to_path_buf(),
+        });
+    };
+    if point.meta.finished && point.meta.step < had {
         return Err(BudgetError::StoppedAtTarget {
             dir: dir.to_path_buf(),
             step: point.meta.step,
@@ -127,14 +137,12 @@ pub fn raise(dir: &Path, steps: u64) -> Result<Option<Raised>, BudgetError> {
         reason: e.to_string(),
     })?;
     // written whole or not at all: a half-written config.toml would lose the run
-    let (tmp, path) = (dir.join(".config.toml.new"), dir.join("config.toml"));
-    std::fs::write(&tmp, text)
-        .and_then(|()| std::fs::rename(&tmp, &path))
-        .map_err(|source| BudgetError::Io {
-            what: "cannot write",
-            path,
-            source,
-        })?;
+    let path = dir.join("config.toml");
+    crate::files::write_atomic(&path, text.as_bytes()).map_err(|source| BudgetError::Io {
+        what: "cannot write",
+        path,
+        source,
+    })?;
     Ok(Some(Raised {
         from: had,
         to: steps,
@@ -204,6 +212,19 @@ mod tests {
             "a refused raise changes nothing"
         );
         assert_eq!(raise(&dir, 1000).unwrap(), None);
+        assert!(matches!(
+            raise(&dir, 3000),
+            Err(BudgetError::NoCheckpoint { .. })
+        ));
+        assert!(
+            dir.join(COMPLETE).exists(),
+            "nothing to go on from: nothing changes"
+        );
+        // the run's final checkpoint (its metadata is what raising reads)
+        let mut w = crate::checkpoint::StateWriter::new();
+        meta(1000, true, 1000).save(&mut w);
+        let ckpt = dir.join(crate::checkpoint::DIR);
+        crate::checkpoint::write(&ckpt, 1000, &w.into_payload()).unwrap();
         assert_eq!(
             raise(&dir, 3000).unwrap(),
             Some(Raised {

@@ -77,6 +77,14 @@ pub(super) fn plan_jobs(
                 });
                 continue;
             }
+            if dembpo::rl::run_dir::is_complete(&dir) {
+                // finished below the raised budget, its checkpoints gone: never thrown away
+                return Err(bad_input(format!(
+                    "{} finished below the experiment's {} steps and holds no checkpoint to train on from; remove it to run it again with the larger budget",
+                    dir.display(),
+                    args.steps
+                )));
+            }
             if dir.exists() {
                 // never clear a run another process is training (it holds the folder's lock)
                 dembpo::rl::run_lock::RunLock::check_free(&dir)
