@@ -24,7 +24,7 @@ pub enum BudgetError {
     #[error(
         "{dir} holds a run of {had} steps; a budget can be raised but not lowered (--steps {had} or more)"
     )]
-    Lower { dir: PathBuf, had: u64, asked: u64 },
+    Lower { dir: PathBuf, had: u64 },
     #[error(
         "the run in {dir} stopped at step {step}, when its evaluation reached train.stop_at_return; a longer budget would not have stopped there, so it cannot be continued to one"
     )]
@@ -97,7 +97,6 @@ pub fn raise(dir: &Path, steps: u64) -> Result<Option<Raised>, BudgetError> {
         return Err(BudgetError::Lower {
             dir: dir.to_path_buf(),
             had,
-            asked: steps,
         });
     }
     if steps == had {

@@ -31,7 +31,7 @@ pub(super) fn run(args: &TrainArgs, fault: Option<fault::Fault>) -> anyhow::Resu
         .expect("clap requires --out with --continue");
     let (config, env) = new_run_config(args)?;
     let config_path = dir.join("config.toml");
-    let raises = config_path.is_file() && raises_budget(&config_path, &config);
+    let raises = config_path.is_file() && raises_budget(dir, &config);
     if run_dir::is_complete(dir) && !raises {
         let marker = std::fs::read_to_string(dir.join(COMPLETE)).unwrap_or_default();
         println!(
@@ -94,11 +94,8 @@ fn check_same_run(dir: &Path, config_path: &Path, config: &TrainConfig) -> anyho
 
 /// Whether the flags describe the run in the folder with a larger budget (`rl::budget`): then
 /// the run is raised to it and trains on, finished or not.
-fn raises_budget(config_path: &Path, config: &TrainConfig) -> bool {
-    let Some(theirs) = std::fs::read_to_string(config_path)
-        .ok()
-        .and_then(|t| toml::from_str::<TrainConfig>(&t).ok())
-    else {
+fn raises_budget(dir: &Path, config: &TrainConfig) -> bool {
+    let Ok(theirs) = budget::read_config(dir) else {
         return false;
     };
     let ours = TrainConfig {
