@@ -26,10 +26,19 @@ fn dembpo(args: &[&str]) -> Output {
 /// Runs `dembpo train ARGS --out OUT` and checks the refusal: exit 2, one line that contains
 /// `message`, and no run folder.
 fn refused(args: &[&str], message: &str) {
+    refused_with_env(&[], args, message);
+}
+
+/// [`refused`] with environment variables `vars` set for the command.
+fn refused_with_env(vars: &[(&str, &str)], args: &[&str], message: &str) {
     let out = tmp("refused");
     let mut all = vec!["train", "--quiet", "--out", out.to_str().unwrap()];
     all.extend(args);
-    let o = dembpo(&all);
+    let o = Command::new(dembpo_bin())
+        .args(&all)
+        .envs(vars.iter().copied())
+        .output()
+        .expect("run dembpo");
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
     assert_eq!(
@@ -92,6 +101,27 @@ fn unknown_names_are_refused_with_the_nearest_valid_one() {
         "cannot read config file /nonexistent.toml",
     );
     let _ = std::fs::remove_file(file);
+}
+
+#[test]
+fn a_gemm_kernel_that_does_not_exist_or_run_here_is_refused() {
+    refused_with_env(
+        &[("DEMBPO_GEMM_KERNEL", "avx3")],
+        &["--steps", "10"],
+        "DEMBPO_GEMM_KERNEL=\"avx3\" names no GEMM kernel (avx512, avx2+fma or portable)",
+    );
+    let missing = ["avx512", "avx2+fma"].into_iter().find(|name| {
+        !dembpo::nn::backend::KernelKind::from_name(name)
+            .unwrap()
+            .available()
+    });
+    if let Some(name) = missing {
+        refused_with_env(
+            &[("DEMBPO_GEMM_KERNEL", name)],
+            &["--steps", "10"],
+            &format!("the {name} GEMM kernel does not run on this CPU"),
+        );
+    }
 }
 
 #[test]

@@ -211,6 +211,8 @@ fn install_signal_handlers() -> anyhow::Result<Arc<AtomicUsize>> {
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let fault = fault::Fault::from_env().map_err(config_error)?;
+    // a GEMM kernel named by DEMBPO_GEMM_KERNEL is checked before anything is written
+    dembpo::nn::backend::KernelKind::chosen().map_err(|e| bad_input(e.to_string()))?;
     if let Some(dir) = &args.resume {
         return resume(&args, dir, fault);
     }

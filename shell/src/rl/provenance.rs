@@ -57,7 +57,10 @@ pub fn record(dir: &Path, event: Event, step: u64, threads: usize) -> Result<(),
         COMMIT.to_string(),
         crate::host::hostname(),
         crate::host::cpu_model(),
-        KernelKind::detect().name().to_string(),
+        KernelKind::chosen()
+            .unwrap_or_else(|_| KernelKind::detect())
+            .name()
+            .to_string(),
         threads.to_string(),
     ];
     let row: Vec<String> = cells.iter().map(|c| quoted(c)).collect();
@@ -262,7 +265,7 @@ mod tests {
         assert_eq!(row[1..3], ["resume", "1500"]);
         assert_eq!(row[3], env!("CARGO_PKG_VERSION"));
         assert_eq!(row[4], COMMIT);
-        assert_eq!(row[7], KernelKind::detect().name());
+        assert_eq!(row[7], KernelKind::chosen().unwrap().name());
         assert_eq!(row[8], "1");
         assert!(lines[1].contains(",start,0,"), "{text}");
         std::fs::remove_dir_all(&dir).unwrap();

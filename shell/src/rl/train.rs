@@ -81,7 +81,7 @@ impl Summary {
 }
 
 /// The GEMM backend of a run: the engine's default `f32` backend (the packed GEMM over the
-/// fastest kernel this CPU runs) on `threads` threads.
+/// fastest kernel this CPU runs, or the one `DEMBPO_GEMM_KERNEL` names) on `threads` threads.
 pub fn make_gemm(threads: usize) -> Result<Arc<dyn Gemm<f32>>, TrainError> {
     Ok(crate::nn::backend::default_f32(threads)?)
 }

@@ -4,7 +4,8 @@
 //!
 //! - [`gemm`]: the [`Gemm`] trait, [`MatRef`]/[`MatMut`] views, [`ReferenceGemm`].
 //! - [`packed`]: [`PackedGemm`], the training backend, over one [`kernel`] per instruction set
-//!   ([`KernelKind`]: AVX-512, AVX2 + FMA, portable), chosen at run time by [`default_f32`].
+//!   ([`KernelKind`]: AVX-512, AVX2 + FMA, portable), chosen at run time by [`default_f32`]
+//!   (or by name, through [`KERNEL_VAR`]).
 //!   Every kernel gives the same bits; none allocates per call.
 //! - [`matrixmultiply`]: the `f64` backend of the gradient checks.
 //! - [`pool`]: the persistent thread pool; [`vmath`]: SiLU slice kernels.
@@ -77,7 +78,36 @@ impl KernelKind {
             Self::Portable => Portable::NAME,
         }
     }
+
+    /// The kind [`KernelKind::name`] calls `name`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// The kind runs use: the one [`KERNEL_VAR`] names, else the fastest this CPU runs. Since
+    /// every kernel gives the same bits, the choice is not part of a run's configuration; it is
+    /// there to check that claim and to time the kernels against each other.
+    pub fn chosen() -> Result<Self, NnError> {
+        let Some(name) = std::env::var_os(KERNEL_VAR) else {
+            return Ok(Self::detect());
+        };
+        let name = name.to_string_lossy();
+        let kind = Self::from_name(&name).ok_or_else(|| NnError::UnknownKernel {
+            name: name.into_owned(),
+        })?;
+        if kind.available() {
+            Ok(kind)
+        } else {
+            Err(NnError::Kernel {
+                kernel: kind.name(),
+            })
+        }
+    }
 }
+
+/// The environment variable that picks the GEMM kernel by name (`avx512`, `avx2+fma`,
+/// `portable`) instead of the fastest one ([`KernelKind::chosen`]).
+pub const KERNEL_VAR: &str = "DEMBPO_GEMM_KERNEL";
 
 /// The packed `f32` backend over kernel `kind` on `threads` threads, or an error when the count
 /// is out of range or this CPU cannot run `kind`.
@@ -105,7 +135,7 @@ pub fn packed_f32(kind: KernelKind, threads: usize) -> Result<Arc<dyn Gemm<f32>>
 }
 
 /// The engine's default `f32` backend on `threads` threads: the packed GEMM over the fastest
-/// kernel this CPU runs ([`KernelKind::detect`]).
+/// kernel this CPU runs, or the one [`KERNEL_VAR`] names ([`KernelKind::chosen`]).
 pub fn default_f32(threads: usize) -> Result<Arc<dyn Gemm<f32>>, NnError> {
-    packed_f32(KernelKind::detect(), threads)
+    packed_f32(KernelKind::chosen()?, threads)
 }
