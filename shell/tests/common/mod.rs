@@ -99,10 +99,12 @@ pub fn run_outputs(dir: &Path) -> BTreeMap<String, Vec<u8>> {
             let entry = entry.unwrap();
             let name = entry.file_name().to_string_lossy().into_owned();
             if entry.path().is_file() && !name.starts_with('.') {
-                files.insert(
-                    format!("weights/{sub}/{name}"),
-                    std::fs::read(entry.path()).unwrap(),
-                );
+                let key = if sub.is_empty() {
+                    format!("weights/{name}")
+                } else {
+                    format!("weights/{sub}/{name}")
+                };
+                files.insert(key, std::fs::read(entry.path()).unwrap());
             }
         }
     }
