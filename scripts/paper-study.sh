@@ -30,7 +30,8 @@
 # record: the runs then resume with its build. Do so only where the two binaries give the same
 # bytes for the steps the runs have made, and say so in results/README.md. Stop it with SIGTERM
 # to its process group (`kill -TERM -<pgid>`): the runs write their checkpoints first.
-# SIGSTOP/SIGCONT the group to pause it for benchmarks and CI.
+# SIGSTOP/SIGCONT the group to pause it for benchmarks and CI. Before any run goes on, the study
+# checks that this CPU gives its binary's bytes (the golden run, below).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 runs="${1:-/work/runs}"
@@ -75,6 +76,41 @@ echo "==> binary $bin (commit ${commit:0:12}), runs in $runs, $(date -u +%FT%TZ)
 if [[ -w /proc/self/autogroup ]]; then
   echo 19 > /proc/self/autogroup 2>/dev/null || true
 fi
+
+# The runs must repeat their bytes wherever they are resumed. The first start records what the
+# study's binary writes for the golden run (fixtures/runs/hopper-dembpo/args, the run
+# shell/tests/golden_run.rs holds every commit to) on that CPU, in RUNS_ROOT/golden/; every later
+# start trains it again (≈ 30 s) and goes on only if this CPU writes the same bytes. Remove
+# RUNS_ROOT/golden/ to accept a CPU that does not, knowing the runs then mix two sets of bits.
+golden_sums() { # golden_sums OUT: trains the recorded golden run into OUT, prints its hashes
+  local out="$1" args
+  mapfile -t args < "$runs/golden/args"
+  nice -n 19 "$bin" train "${args[@]}" --out "$out" --quiet > /dev/null
+  (cd "$out" && sha256sum config.toml eval.csv model.csv progress.csv weights/*.dcw)
+}
+cpu_now="$(lscpu | sed -n 's/^Model name:[[:space:]]*//p' | head -n 1) ($(grep -qw avx512f /proc/cpuinfo && echo AVX-512 || echo no AVX-512))"
+scratch="$(mktemp -d)"
+if [[ ! -f "$runs/golden/sha256" ]]; then
+  mkdir -p "$runs/golden"
+  cp "$root/fixtures/runs/hopper-dembpo/args" "$runs/golden/args"
+  golden_sums "$scratch/run" > "$runs/golden/sha256.new"
+  echo "$cpu_now" > "$runs/golden/cpu"
+  mv "$runs/golden/sha256.new" "$runs/golden/sha256"
+  echo "==> recorded the study binary's golden run on $cpu_now in $runs/golden/"
+else
+  golden_sums "$scratch/run" > "$scratch/sha256"
+  if ! cmp -s "$scratch/sha256" "$runs/golden/sha256"; then
+    echo "error: on this CPU ($cpu_now) the study's binary writes other bytes for the golden run" \
+      "than on the CPU the study started on ($(cat "$runs/golden/cpu")); resumed here its runs" \
+      "would no longer be reproducible. Not resuming. Files that differ:" >&2
+    diff "$runs/golden/sha256" "$scratch/sha256" >&2 || true
+    rm -rf "$scratch"
+    exit 3
+  fi
+  echo "==> the golden run repeats its bytes on $cpu_now (recorded on $(cat "$runs/golden/cpu"))"
+fi
+rm -rf "$scratch"
+
 every=(--set train.checkpoint_interval=5000)
 study() {
   nice -n 19 "$bin" experiment "$@" "${every[@]}" --jobs 3

@@ -1,11 +1,12 @@
 //! The golden run: a short DEMBPO run on Hopper-v5 at the presets' network sizes (both
 //! ensembles, stage 2, the reverse policy, SAC at 256 wide), whose outputs must repeat the bytes
-//! recorded in `fixtures/runs/hopper-dembpo/` — on any x86-64 CPU, whichever GEMM kernel it
-//! picks, and at every commit that does not mean to change training.
+//! recorded in `fixtures/runs/hopper-dembpo/` (on an AMD EPYC, AVX2 + FMA): whichever GEMM kernel
+//! runs, at every commit that does not mean to change training, and — the claim this test checks
+//! whenever the suite runs on an AVX-512 CPU — on every x86-64 CPU.
 //!
-//! This is what lets a long study move to a newer binary, or go on in a session on the other kind
-//! of CPU, without a rerun to check it: a commit that changes training's arithmetic must rewrite
-//! the fixture with `scripts/golden-run.sh` and say so. On other architectures MuJoCo rounds
+//! This is what lets a long study move to a newer binary without a rerun to check it: a commit
+//! that changes training's arithmetic must rewrite the fixture with `scripts/golden-run.sh` and
+//! say so. (`scripts/paper-study.sh` checks the study's own binary on each CPU it resumes on.) On other architectures MuJoCo rounds
 //! differently (`tests/env_parity.rs`), so there the test only checks that the run completes with
 //! the same files.
 
