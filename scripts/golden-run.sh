@@ -5,6 +5,9 @@
 # mean to change training.
 #
 #   scripts/golden-run.sh            train the run with this checkout and rewrite the fixture
+#   scripts/golden-run.sh --check    train it and compare with the fixture (exit 1 if it differs):
+#                                    does this machine (a new cluster's nodes, say) give the
+#                                    recorded bytes?
 #
 # Rewrite it only when a commit changes training's arithmetic on purpose, and say so in that
 # commit: every study binary switch (results/README.md) relies on the fixture not having moved.
@@ -17,6 +20,12 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 fixture=fixtures/runs/hopper-dembpo
+check=
+case "${1:-}" in
+  "") ;;
+  --check) check=1 ;;
+  *) echo "usage: scripts/golden-run.sh [--check]" >&2; exit 2 ;;
+esac
 [[ -f $fixture/args ]] || { echo "error: $fixture/args is missing" >&2; exit 2; }
 
 scripts/setup-mujoco.sh
@@ -28,11 +37,8 @@ echo "==> target/release/dembpo train ${args[*]}"
 target/release/dembpo train "${args[@]}" --out "$work/run" --quiet
 
 run="$work/run"
-for f in eval.csv progress.csv model.csv config.toml; do
-  cp "$run/$f" "$fixture/$f"
-done
 # the files shell/tests/common's run_outputs compares, by the names it gives them
-{
+hashes() {
   for f in config.toml eval.csv model.csv progress.csv; do
     printf '%s  %s\n' "$(sha256sum < "$run/$f" | cut -d' ' -f1)" "$f"
   done
@@ -43,10 +49,25 @@ done
         "$(basename "$path")"
     done
   done
-} | LC_ALL=C sort -k2 > "$fixture/sha256"
-
+}
 cpu="$(lscpu | sed -n 's/^Model name:[[:space:]]*//p' | head -n 1)"
 kernel="$(tail -n 1 "$run/provenance.csv" | awk -F, '{print $8}')"
+if [[ -n $check ]]; then
+  hashes | LC_ALL=C sort -k2 > "$work/sha256"
+  if cmp -s "$work/sha256" "$fixture/sha256"; then
+    echo "==> the golden run repeats all $(wc -l < "$fixture/sha256") recorded outputs on $cpu ($kernel)"
+    exit 0
+  fi
+  echo "error: the golden run's outputs on $cpu ($kernel) differ from $fixture, made with:" >&2
+  sed 's/^/  /' "$fixture/made-on" >&2
+  diff "$fixture/sha256" "$work/sha256" >&2 || true
+  exit 1
+fi
+for f in eval.csv progress.csv model.csv config.toml; do
+  cp "$run/$f" "$fixture/$f"
+done
+hashes | LC_ALL=C sort -k2 > "$fixture/sha256"
+
 changed="$(git status --porcelain --untracked-files=no -- . ":!$fixture" | awk '{print $2}' | tr '\n' ' ')"
 cat > "$fixture/made-on" <<EOF
 commit $(git rev-parse --short=12 HEAD)${changed:+ with uncommitted changes to ${changed% }}
