@@ -110,6 +110,22 @@ fn a_gemm_kernel_that_does_not_exist_or_run_here_is_refused() {
         &["--steps", "10"],
         "DEMBPO_GEMM_KERNEL=\"avx3\" names no GEMM kernel (avx512, avx2+fma or portable)",
     );
+    // an experiment says it once, before it makes its folder
+    let out = tmp("kernel-experiment");
+    let o = Command::new(dembpo_bin())
+        .args(["experiment", "compare", "--steps", "10", "--out"])
+        .arg(&out)
+        .env("DEMBPO_GEMM_KERNEL", "avx3")
+        .output()
+        .expect("run dembpo");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("names no GEMM kernel"), "{err}");
+    assert!(
+        !out.exists(),
+        "the refused experiment created {}",
+        out.display()
+    );
     let missing = ["avx512", "avx2+fma"].into_iter().find(|name| {
         !dembpo::nn::backend::KernelKind::from_name(name)
             .unwrap()

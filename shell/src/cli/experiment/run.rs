@@ -22,6 +22,8 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         return Err(bad_input("--seeds must be at least 1"));
     }
     dembpo::env::canonical_id(&args.env)?;
+    // every run's `dembpo train` would refuse a bad DEMBPO_GEMM_KERNEL: say so once, first
+    dembpo::nn::backend::KernelKind::chosen().map_err(|e| bad_input(e.to_string()))?;
     let variants = selected_variants(&args)?;
     let cores = available_cores();
     let jobs = args.jobs.unwrap_or(cores);
