@@ -90,6 +90,7 @@ golden_sums() { # golden_sums OUT: trains the recorded golden run into OUT, prin
 }
 cpu_now="$(lscpu | sed -n 's/^Model name:[[:space:]]*//p' | head -n 1) ($(grep -qw avx512f /proc/cpuinfo && echo AVX-512 || echo no AVX-512))"
 scratch="$(mktemp -d)"
+trap 'rm -rf "$scratch"' EXIT
 if [[ ! -f "$runs/golden/sha256" ]]; then
   mkdir -p "$runs/golden"
   cp "$root/fixtures/runs/hopper-dembpo/args" "$runs/golden/args"
@@ -104,12 +105,11 @@ else
       "than on the CPU the study started on ($(cat "$runs/golden/cpu")); resumed here its runs" \
       "would no longer be reproducible. Not resuming. Files that differ:" >&2
     diff "$runs/golden/sha256" "$scratch/sha256" >&2 || true
-    rm -rf "$scratch"
     exit 3
   fi
   echo "==> the golden run repeats its bytes on $cpu_now (recorded on $(cat "$runs/golden/cpu"))"
 fi
-rm -rf "$scratch"
+rm -rf "$scratch" # now, rather than at exit hours later (the trap covers the early exits)
 
 every=(--set train.checkpoint_interval=5000)
 study() {

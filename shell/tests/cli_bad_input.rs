@@ -6,6 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use dembpo::nn::backend::{KERNEL_VAR, KernelKind};
+
 fn dembpo_bin() -> String {
     std::env::var("DEMBPO_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_dembpo").to_string())
 }
@@ -17,8 +19,14 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn dembpo(args: &[&str]) -> Output {
+    dembpo_with_env(args, &[])
+}
+
+/// [`dembpo`] with environment variables `vars` set for the command.
+fn dembpo_with_env(args: &[&str], vars: &[(&str, &str)]) -> Output {
     Command::new(dembpo_bin())
         .args(args)
+        .envs(vars.iter().copied())
         .output()
         .expect("run dembpo")
 }
@@ -34,11 +42,7 @@ fn refused_with_env(vars: &[(&str, &str)], args: &[&str], message: &str) {
     let out = tmp("refused");
     let mut all = vec!["train", "--quiet", "--out", out.to_str().unwrap()];
     all.extend(args);
-    let o = Command::new(dembpo_bin())
-        .args(&all)
-        .envs(vars.iter().copied())
-        .output()
-        .expect("run dembpo");
+    let o = dembpo_with_env(&all, vars);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
     assert_eq!(
@@ -106,18 +110,23 @@ fn unknown_names_are_refused_with_the_nearest_valid_one() {
 #[test]
 fn a_gemm_kernel_that_does_not_exist_or_run_here_is_refused() {
     refused_with_env(
-        &[("DEMBPO_GEMM_KERNEL", "avx3")],
+        &[(KERNEL_VAR, "avx3")],
         &["--steps", "10"],
         "DEMBPO_GEMM_KERNEL=\"avx3\" names no GEMM kernel (avx512, avx2+fma or portable)",
     );
     // an experiment says it once, before it makes its folder
     let out = tmp("kernel-experiment");
-    let o = Command::new(dembpo_bin())
-        .args(["experiment", "compare", "--steps", "10", "--out"])
-        .arg(&out)
-        .env("DEMBPO_GEMM_KERNEL", "avx3")
-        .output()
-        .expect("run dembpo");
+    let o = dembpo_with_env(
+        &[
+            "experiment",
+            "compare",
+            "--steps",
+            "10",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &[(KERNEL_VAR, "avx3")],
+    );
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("names no GEMM kernel"), "{err}");
@@ -126,14 +135,12 @@ fn a_gemm_kernel_that_does_not_exist_or_run_here_is_refused() {
         "the refused experiment created {}",
         out.display()
     );
-    let missing = ["avx512", "avx2+fma"].into_iter().find(|name| {
-        !dembpo::nn::backend::KernelKind::from_name(name)
-            .unwrap()
-            .available()
-    });
+    let missing = ["avx512", "avx2+fma"]
+        .into_iter()
+        .find(|name| !KernelKind::from_name(name).unwrap().available());
     if let Some(name) = missing {
         refused_with_env(
-            &[("DEMBPO_GEMM_KERNEL", name)],
+            &[(KERNEL_VAR, name)],
             &["--steps", "10"],
             &format!("the {name} GEMM kernel does not run on this CPU"),
         );

@@ -6,9 +6,9 @@
 //!
 //! This is what lets a long study move to a newer binary without a rerun to check it: a commit
 //! that changes training's arithmetic must rewrite the fixture with `scripts/golden-run.sh` and
-//! say so. (`scripts/paper-study.sh` checks the study's own binary on each CPU it resumes on.) On other architectures MuJoCo rounds
-//! differently (`tests/env_parity.rs`), so there the test only checks that the run completes with
-//! the same files.
+//! say so. (`scripts/paper-study.sh` checks the study's own binary on each CPU it resumes on.)
+//! On other architectures MuJoCo rounds differently (`tests/env_parity.rs`), so there the test
+//! only checks that the run completes with the same files.
 
 mod common;
 
@@ -16,6 +16,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use dembpo::nn::backend::KERNEL_VAR;
 use sha2::{Digest, Sha256};
 
 fn fixture() -> PathBuf {
@@ -86,8 +87,6 @@ fn train(name: &str, args: &[String], kernel: Option<&str>) -> PathBuf {
     common::ok(&o, &format!("the golden run ({name})"));
     out
 }
-
-const KERNEL_VAR: &str = "DEMBPO_GEMM_KERNEL";
 
 /// The explanation every failure ends with.
 fn advice(made_on: &str) -> String {

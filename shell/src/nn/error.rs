@@ -17,9 +17,13 @@ pub enum NnError {
     /// The GEMM kernel asked for does not run on this CPU.
     #[error("the {kernel} GEMM kernel does not run on this CPU")]
     Kernel { kernel: &'static str },
-    /// `DEMBPO_GEMM_KERNEL` names no kernel.
-    #[error("DEMBPO_GEMM_KERNEL={name:?} names no GEMM kernel (avx512, avx2+fma or portable)")]
-    UnknownKernel { name: String },
+    /// `var` (`DEMBPO_GEMM_KERNEL`) names no kernel; `valid` lists the names.
+    #[error("{var}={name:?} names no GEMM kernel ({valid})")]
+    UnknownKernel {
+        var: &'static str,
+        name: String,
+        valid: String,
+    },
     /// A buffer or batch does not have the size the network expects.
     #[error("{what}: expected {expected} elements, got {got}")]
     Shape {

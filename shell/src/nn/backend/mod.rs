@@ -92,8 +92,14 @@ impl KernelKind {
             return Ok(Self::detect());
         };
         let name = name.to_string_lossy();
-        let kind = Self::from_name(&name).ok_or_else(|| NnError::UnknownKernel {
-            name: name.into_owned(),
+        let kind = Self::from_name(&name).ok_or_else(|| {
+            let names: Vec<&str> = Self::ALL.iter().map(|k| k.name()).collect();
+            let (last, rest) = names.split_last().expect("at least one kernel");
+            NnError::UnknownKernel {
+                var: KERNEL_VAR,
+                name: name.into_owned(),
+                valid: format!("{} or {last}", rest.join(", ")),
+            }
         })?;
         if kind.available() {
             Ok(kind)
