@@ -19,7 +19,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::sync::Mutex;
+use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use common::{dembpo_bin, tmp};
@@ -72,9 +72,16 @@ fn slurm_conf() -> PathBuf {
 /// How many tests hold the cluster, and whether this process started it.
 static CLUSTER: Mutex<(usize, bool)> = Mutex::new((0, false));
 
-/// A test's hold on the cluster: the last one to let go takes down a cluster this process
-/// brought up.
-struct Cluster;
+/// One test at a time submits to the cluster: its one node has only this machine's CPUs
+/// (two in CI), so a test's jobs running beside another test's would wait behind them, and the
+/// requeue test's waits would measure the other test rather than the requeue.
+static TURN: Mutex<()> = Mutex::new(());
+
+/// A test's hold on the cluster and its turn on it: the last one to let go takes down a cluster
+/// this process brought up.
+struct Cluster {
+    _turn: MutexGuard<'static, ()>,
+}
 
 impl Drop for Cluster {
     fn drop(&mut self) {
@@ -151,7 +158,10 @@ fn cluster() -> Option<Cluster> {
         }
     }
     c.0 += 1;
-    Some(Cluster)
+    // counted before waiting, so that the test before this one does not take the cluster down
+    drop(c);
+    let turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    Some(Cluster { _turn: turn })
 }
 
 /// A command against the development cluster.
@@ -176,6 +186,18 @@ fn text(o: &Output) -> String {
 fn ok(o: Output) -> String {
     assert!(o.status.success(), "{:?}: {}", o.status, text(&o));
     String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// The cluster's queue with each job's state, the reason it waits and its begin time, to show
+/// when a wait ran out.
+fn queue() -> String {
+    let o = cmd("squeue")
+        .args(["--all", "--format=%.14i %.9T %.20r %.20S %.10M %j"])
+        .output();
+    match o {
+        Ok(o) => format!("squeue:\n{}", text(&o)),
+        Err(e) => format!("squeue could not run: {e}"),
+    }
 }
 
 /// Every log of the experiment in `out`, to show when something went wrong.
@@ -223,7 +245,8 @@ fn wait_status(out: &Path, limit: Duration, what: &str, done: impl Fn(&str) -> b
         }
         assert!(
             start.elapsed() < limit,
-            "{what}: not within {limit:?}:\n{s}\n{}",
+            "{what}: not within {limit:?}:\n{s}\n{}\n{}",
+            queue(),
             logs(out)
         );
         std::thread::sleep(Duration::from_millis(250));
@@ -364,8 +387,9 @@ fn wait_until(out: &Path, limit: Duration, what: &str, cond: impl Fn() -> bool) 
     while !cond() {
         assert!(
             start.elapsed() < limit,
-            "{what}: not within {limit:?}\n{}\n{}",
+            "{what}: not within {limit:?}\n{}\n{}\n{}",
             status(out),
+            queue(),
             logs(out)
         );
         std::thread::sleep(Duration::from_millis(50));
