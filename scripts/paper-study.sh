@@ -79,14 +79,22 @@ fi
 
 # The runs must repeat their bytes wherever they are resumed. The first start records what the
 # study's binary writes for the golden run (fixtures/runs/hopper-dembpo/args, the run
-# shell/tests/golden_run.rs holds every commit to) on that CPU, in RUNS_ROOT/golden/; every later
-# start trains it again (≈ 30 s) and goes on only if this CPU writes the same bytes. Remove
-# RUNS_ROOT/golden/ to accept a CPU that does not, knowing the runs then mix two sets of bits.
+# shell/tests/golden_run.rs holds every commit to) on that CPU, in RUNS_ROOT/golden/, with the
+# GEMM kernel it ran on (golden/kernel); every later start trains it again (≈ 30 s) on the
+# fastest kernel this CPU has and goes on if it writes the same bytes. If it does not, and the
+# recorded kernel is another one this CPU also runs (avx2+fma on an AVX-512 machine), it tries
+# that kernel (DEMBPO_GEMM_KERNEL), and on a match runs the whole study on it. Otherwise it
+# stops. Remove RUNS_ROOT/golden/ to accept a CPU that writes other bytes, knowing the runs then
+# mix two sets of bits.
 golden_sums() { # golden_sums OUT: trains the recorded golden run into OUT, prints its hashes
   local out="$1" args
   mapfile -t args < "$runs/golden/args"
   nice -n 19 "$bin" train "${args[@]}" --out "$out" --quiet > /dev/null
   (cd "$out" && sha256sum config.toml eval.csv model.csv progress.csv weights/*.dcw)
+}
+kernel_of() { # kernel_of RUN: the GEMM kernel the run's first stretch ran on (provenance.csv)
+  awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i == "gemm") c = i } NR == 2 { print $c }' \
+    "$1/provenance.csv"
 }
 cpu_now="$(lscpu | sed -n 's/^Model name:[[:space:]]*//p' | head -n 1) ($(grep -qw avx512f /proc/cpuinfo && echo AVX-512 || echo no AVX-512))"
 scratch="$(mktemp -d)"
@@ -96,18 +104,35 @@ if [[ ! -f "$runs/golden/sha256" ]]; then
   cp "$root/fixtures/runs/hopper-dembpo/args" "$runs/golden/args"
   golden_sums "$scratch/run" > "$runs/golden/sha256.new"
   echo "$cpu_now" > "$runs/golden/cpu"
+  kernel_of "$scratch/run" > "$runs/golden/kernel"
   mv "$runs/golden/sha256.new" "$runs/golden/sha256"
-  echo "==> recorded the study binary's golden run on $cpu_now in $runs/golden/"
+  echo "==> recorded the study binary's golden run on $cpu_now ($(cat "$runs/golden/kernel")) in $runs/golden/"
 else
   golden_sums "$scratch/run" > "$scratch/sha256"
-  if ! cmp -s "$scratch/sha256" "$runs/golden/sha256"; then
-    echo "error: on this CPU ($cpu_now) the study's binary writes other bytes for the golden run" \
-      "than on the CPU the study started on ($(cat "$runs/golden/cpu")); resumed here its runs" \
-      "would no longer be reproducible. Not resuming. Files that differ:" >&2
-    diff "$runs/golden/sha256" "$scratch/sha256" >&2 || true
-    exit 3
+  recorded_kernel="$(cat "$runs/golden/kernel" 2>/dev/null || true)"
+  kernel_now="$(kernel_of "$scratch/run")"
+  if cmp -s "$scratch/sha256" "$runs/golden/sha256"; then
+    echo "==> the golden run repeats its bytes on $cpu_now, kernel $kernel_now (recorded on $(cat "$runs/golden/cpu"))"
+  else
+    pinned=
+    if [[ -n "$recorded_kernel" && "$recorded_kernel" != "$kernel_now" ]]; then
+      echo "==> the golden run on $cpu_now's $kernel_now kernel differs; trying $recorded_kernel, the kernel it was recorded on"
+      rm -rf "$scratch/run"
+      if DEMBPO_GEMM_KERNEL="$recorded_kernel" golden_sums "$scratch/run" > "$scratch/sha256.pinned" \
+        && cmp -s "$scratch/sha256.pinned" "$runs/golden/sha256"; then
+        pinned="$recorded_kernel"
+      fi
+    fi
+    if [[ -z "$pinned" ]]; then
+      echo "error: on this CPU ($cpu_now) the study's binary writes other bytes for the golden run" \
+        "than on the CPU the study started on ($(cat "$runs/golden/cpu")); resumed here its runs" \
+        "would no longer be reproducible. Not resuming. Files that differ:" >&2
+      diff "$runs/golden/sha256" "$scratch/sha256" >&2 || true
+      exit 3
+    fi
+    export DEMBPO_GEMM_KERNEL="$pinned"
+    echo "==> the golden run repeats its bytes on $cpu_now with DEMBPO_GEMM_KERNEL=$pinned: the study runs on that kernel"
   fi
-  echo "==> the golden run repeats its bytes on $cpu_now (recorded on $(cat "$runs/golden/cpu"))"
 fi
 rm -rf "$scratch" # now, rather than at exit hours later (the trap covers the early exits)
 
