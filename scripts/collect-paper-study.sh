@@ -4,8 +4,8 @@
 #
 #   scripts/collect-paper-study.sh [RUNS_ROOT]       (default /work/runs)
 #
-#   results/paper-hopper/               dembpo, mbpo, bmpo and sac (RUNS_ROOT/compare-Hopper-v5)
-#                                       and dembpo-forward-only (RUNS_ROOT/ablation-Hopper-v5)
+#   results/paper-hopper/               dembpo, mbpo, bmpo, sac and dembpo-forward-only
+#                                       (RUNS_ROOT/hopper-<variant>)
 #   results/paper-hopper-sac-300k/      sac, seed 0, to 300k (RUNS_ROOT/sac-Hopper-v5-300k)
 #   results/paper-walker2d-ablation/    RUNS_ROOT/ablation-Walker2d-v5
 #   results/paper-walker2d-weighting/   decay (the ablation's dembpo runs: the same
@@ -53,8 +53,8 @@ collect() {
 hopper_mbpo="MBPO, authors' runs (Hopper-v2)=results/published/mbpo-hopper-v2.csv"
 walker_mbpo="MBPO, authors' runs (Walker2d-v2)=results/published/mbpo-walker2d-v2.csv"
 collect paper-hopper "Hopper-v5, 3 seeds (issue 19)" \
-  dembpo=compare-Hopper-v5/dembpo mbpo=compare-Hopper-v5/mbpo bmpo=compare-Hopper-v5/bmpo \
-  sac=compare-Hopper-v5/sac dembpo-forward-only=ablation-Hopper-v5/dembpo-forward-only -- \
+  dembpo=hopper-dembpo/dembpo mbpo=hopper-mbpo/mbpo bmpo=hopper-bmpo/bmpo sac=hopper-sac/sac \
+  dembpo-forward-only=hopper-dembpo-forward-only/dembpo-forward-only -- \
   --at 25000,50000,100000 --thresholds 1000,2000,3000 --published "$hopper_mbpo"
 collect paper-hopper-sac-300k "SAC on Hopper-v5 to 300k, seed 0 (issue 19)" \
   sac=sac-Hopper-v5-300k/sac -- \

@@ -8,9 +8,11 @@
 # been run to the same steps: each stage takes every run of its experiments to the stage's budget
 # (`dembpo experiment` with a larger --steps trains finished runs on from their ends, to the
 # bytes of runs started with that budget), then the next stage raises them again.
-#   Hopper-v5, 3 seeds, stages 25 000 → 50 000 → 100 000 steps:
-#     compare: dembpo, mbpo, bmpo and sac                     → RUNS_ROOT/compare-Hopper-v5
-#     ablation: dembpo-forward-only                           → RUNS_ROOT/ablation-Hopper-v5
+#   Hopper-v5, 3 seeds, stages 25 000 → 50 000 → 100 000 steps, one experiment per variant,
+#   in this order within each stage:
+#     sac, dembpo-forward-only, bmpo, mbpo, dembpo            → RUNS_ROOT/hopper-<variant>
+#   (first what no earlier attempt has measured: the run folders have gone with the machine
+#   twice, and each stage's first variants are the ones a lost folder costs least to have run)
 #   then sac, seed 0, to 300 000 (the paper's longer budget)   → RUNS_ROOT/sac-Hopper-v5-300k
 #   Walker2d-v5, 2 seeds, stages 25 000 → 50 000:
 #     the ablation (mbpo, dembpo-no-constraint, dembpo-forward-only, dembpo)
@@ -157,10 +159,11 @@ stage() {
 }
 for steps in 25000 50000 100000; do
   echo "==> Hopper-v5 stage: $steps steps ($(date -u +%FT%TZ))"
-  stage "$steps" "$runs/compare-Hopper-v5" compare --env Hopper-v5 --seeds 3 \
-    --only dembpo,mbpo,bmpo,sac
-  stage "$steps" "$runs/ablation-Hopper-v5" ablation --env Hopper-v5 --seeds 3 \
-    --only dembpo-forward-only
+  for variant in sac dembpo-forward-only bmpo mbpo dembpo; do
+    kind=compare
+    [[ "$variant" == dembpo-forward-only ]] && kind=ablation
+    stage "$steps" "$runs/hopper-$variant" "$kind" --env Hopper-v5 --seeds 3 --only "$variant"
+  done
 done
 stage 300000 "$runs/sac-Hopper-v5-300k" compare --env Hopper-v5 --seeds 1 --only sac
 for steps in 25000 50000; do
