@@ -291,3 +291,124 @@ fn dynamics_ensemble_round_trip() {
     assert_close("ensemble mean", &mean, &core_mean);
     assert_close("ensemble logvar", &logvar, &core_lv);
 }
+
+/// Fixed actions per row, so the core can be asked about the same `(state, action)` pairs.
+struct Fixed<'a>(&'a [f32]);
+impl dembpo::model::rollout::BatchPolicy for Fixed<'_> {
+    fn sample_actions_into(
+        &mut self,
+        _: &[f32],
+        _: &mut dyn rand::RngCore,
+        actions: &mut [f32],
+    ) -> Result<(), dembpo::nn::NnError> {
+        actions.copy_from_slice(&self.0[..actions.len()]);
+        Ok(())
+    }
+}
+
+/// The shell's batched rollout step and the core's `elite_disagreement` give one error per
+/// row, the same one: the elites' mean pairwise W2 over the next state's outputs, without the
+/// reward (docs/rollout.md §1, step 2). A model whose members disagree mostly about the reward
+/// (here: a reward of pure noise) shows the difference between the two measures.
+#[test]
+fn rollout_error_is_the_cores_elite_disagreement_over_states() {
+    use dembpo::model::rollout::{GemmRolloutModel, RolloutScratch};
+    use dembpo::model::{DynamicsConfig, DynamicsModel, Transitions};
+    use dembpo_core::rollout::{BatchModel, StepOut};
+
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(17);
+    let n = 1500;
+    let (obs, actions) = (random(n * S, 1.0, &mut rng), random(n * A, 1.0, &mut rng));
+    let next: Vec<f32> = (0..n * S)
+        .map(|i| 0.9 * obs[i] + 0.1 * actions[(i / S) * A + (i % S) % A])
+        .collect();
+    let rewards = random(n, 3.0, &mut rng);
+    let data = Transitions {
+        obs: &obs,
+        actions: &actions,
+        rewards: &rewards,
+        next_obs: &next,
+        obs_dim: S,
+        act_dim: A,
+    };
+    let cfg = DynamicsConfig {
+        hidden: vec![32, 32],
+        members: 5,
+        elites: 4,
+        max_epochs: Some(5),
+        ..DynamicsConfig::mbpo(Direction::Forward)
+    };
+    let mut model = DynamicsModel::new(cfg, S, A, gemm(), 3).unwrap();
+    model.train(&data).unwrap();
+
+    let rows = 40;
+    let (states, acts) = (
+        random(rows * S, 1.0, &mut rng),
+        random(rows * A, 0.5, &mut rng),
+    );
+    let (mut a_out, mut s_out) = (vec![0.0; rows * A], vec![0.0; rows * S]);
+    let (mut r_out, mut errors) = (vec![0.0; rows], vec![0.0; rows]);
+    let mut policy = Fixed(&acts);
+    let mut scratch = RolloutScratch::default();
+    let mut gemm_model = GemmRolloutModel {
+        forward: &model,
+        backward: None,
+        policy: &mut policy,
+        reverse_policy: None,
+        scratch: &mut scratch,
+    };
+    let out = StepOut {
+        actions: &mut a_out,
+        states: &mut s_out,
+        rewards: &mut r_out,
+        errors: &mut errors,
+    };
+    gemm_model
+        .step_batch(Direction::Forward, &states, true, &mut rng, out)
+        .unwrap();
+
+    let file = dembpo::rl::network_files::ensemble_file("forward_model", &model).unwrap();
+    let mut core = dembpo_core::Ensemble::<L, W, E>::from_blob(&file.blob).unwrap();
+    let core_errors: Vec<f32> = (0..rows)
+        .map(|r| {
+            let (s, a) = (&states[r * S..(r + 1) * S], &acts[r * A..(r + 1) * A]);
+            core.elite_disagreement(s, a).unwrap()
+        })
+        .collect();
+    assert!(errors.iter().all(|&e| e > 0.0), "{errors:?}");
+    assert_close("one-step error", &errors, &core_errors);
+
+    // By hand from every member's standardised Gaussian: the state outputs give the core's
+    // figure, and counting the reward as well would give a larger one on every row.
+    let elites: Vec<usize> = core.elites().iter().map(|&e| usize::from(e)).collect();
+    let members = core.members();
+    let (mut m_row, mut l_row) = (vec![0.0; members * T], vec![0.0; members * T]);
+    for r in 0..rows {
+        let (s, a) = (&states[r * S..(r + 1) * S], &acts[r * A..(r + 1) * A]);
+        core.all_members_into(s, a, &mut m_row, &mut l_row).unwrap();
+        let w2 = |dims: usize| {
+            let mut sum = 0.0f64;
+            for (k, &i) in elites.iter().enumerate() {
+                for &j in &elites[k + 1..] {
+                    let d2: f64 = (0..dims)
+                        .map(|t| {
+                            let (mi, mj) = (m_row[i * T + t] as f64, m_row[j * T + t] as f64);
+                            let si = (0.5 * l_row[i * T + t] as f64).exp();
+                            let sj = (0.5 * l_row[j * T + t] as f64).exp();
+                            (mi - mj).powi(2) + (si - sj).powi(2)
+                        })
+                        .sum();
+                    sum += d2.sqrt();
+                }
+            }
+            sum / (elites.len() * (elites.len() - 1) / 2) as f64
+        };
+        let (states_only, with_reward) = (w2(S), w2(T));
+        assert!(
+            (states_only - f64::from(core_errors[r])).abs() <= 1e-4 * states_only.max(1e-3),
+            "row {r}: the core's {} against {states_only} over the states",
+            core_errors[r]
+        );
+        assert!(with_reward > states_only, "row {r}");
+    }
+}

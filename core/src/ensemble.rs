@@ -201,8 +201,10 @@ impl<'a, const L: usize, const W: usize, const E: usize> Ensemble<'a, L, W, E> {
         Ok(())
     }
 
-    /// Mean pairwise W2 between the elites' Gaussians at `(state, action)`, in standardised
-    /// target units — the one-step error of the adaptive-error rollout (docs/design.md §1.5).
+    /// Mean pairwise W2 between the elites' Gaussians of the next state at `(state, action)`
+    /// (the first S targets; the reward's error does not compound), in standardised target
+    /// units — the one-step error of the adaptive rollouts (docs/design.md §1.5,
+    /// docs/rollout.md §1).
     pub fn elite_disagreement(
         &mut self,
         state: &[f32],
@@ -224,7 +226,7 @@ impl<'a, const L: usize, const W: usize, const E: usize> Ensemble<'a, L, W, E> {
     }
 
     fn disagreement_of_evaluated_elites(&self) -> f32 {
-        let t = self.target_dim();
+        let t = self.state_dim();
         let n = self.elites.len();
         if n < 2 {
             return 0.0;

@@ -16,8 +16,8 @@ pub struct StepOut<'b> {
     pub states: &'b mut [f32],
     /// `n`: predicted rewards.
     pub rewards: &'b mut [f32],
-    /// `n`: one-step errors (mean pairwise W2 between the elites' Gaussians); only written
-    /// when `with_error` is true.
+    /// `n`: one-step errors (mean pairwise W2 between the elites' Gaussians of the other end's
+    /// state, the reward left out); only written when `with_error` is true.
     pub errors: &'b mut [f32],
 }
 

@@ -163,7 +163,8 @@ impl PathState {
 
     /// adaptive-split: sets the split from this step's predictions. A direction with no
     /// prediction, an invalid one or a non-finite error counts as infinitely uncertain. A
-    /// direction given no steps drops its prediction.
+    /// forward prediction that ends the episode gets at least its one step. A direction given
+    /// no steps drops its prediction.
     fn set_split<R: RngCore + ?Sized>(
         &mut self,
         growth: [f32; 2],
@@ -175,7 +176,15 @@ impl PathState {
             Some(o) if o.verdict != Verdict::Invalid && o.error.is_finite() => o.error,
             _ => f32::INFINITY,
         });
-        let k = split_budget(self.budget, first, growth, rng);
+        let mut k = split_budget(self.budget, first, growth, rng);
+        // NOTE: a forward step into a terminal state is never traded for a backward one. The
+        // backward model never makes a terminal transition, and near a fall the forward
+        // members disagree most, so the split would otherwise drop the episode ends MBPO's
+        // pool holds and leave the critic to bootstrap past them (docs/rollout.md §1, step 4).
+        let terminal = matches!(outcomes[0], Some(o) if o.verdict == Verdict::Terminal);
+        if terminal && k[0] == 0 && k[1] > 0 {
+            k = [1, k[1] - 1];
+        }
         self.split = k;
         self.remaining = k;
         for d in 0..2 {
@@ -459,5 +468,59 @@ mod tests {
             [Fate::Kept { done: false }, Fate::Dropped]
         );
         assert_eq!(r.split(Direction::Forward), 5);
+    }
+
+    #[test]
+    fn adaptive_split_never_drops_a_terminal_forward_step() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
+        let outcome = |error: f32, verdict| Some(StepOutcome { error, verdict });
+        // The forward members disagree far more, which alone would send every step backward.
+        let (term, back) = (
+            outcome(50.0, Verdict::Terminal),
+            outcome(0.1, Verdict::Continue),
+        );
+        // H = 1: the terminal forward step is the one kept.
+        let one = RolloutMode::AdaptiveSplit {
+            horizon: 1,
+            growth: [1.5, 1.5],
+        };
+        let mut p = PathState::new(one, &mut rng);
+        assert_eq!(
+            p.resolve([term, back], &mut rng),
+            [Fate::Kept { done: true }, Fate::Dropped]
+        );
+        assert!(p.is_finished());
+        assert_eq!(
+            (p.split(Direction::Forward), p.split(Direction::Backward)),
+            (1, 0)
+        );
+        // H = 4: one forward step, which ends the branch; the backward branch keeps the rest.
+        let four = RolloutMode::AdaptiveSplit {
+            horizon: 4,
+            growth: [1.5, 1.5],
+        };
+        let mut q = PathState::new(four, &mut rng);
+        assert_eq!(
+            q.resolve([term, back], &mut rng),
+            [Fate::Kept { done: true }, Fate::Kept { done: false }]
+        );
+        assert_eq!(
+            (q.split(Direction::Forward), q.split(Direction::Backward)),
+            (1, 3)
+        );
+        for _ in 0..2 {
+            assert_eq!(
+                q.resolve([None, back], &mut rng)[1],
+                Fate::Kept { done: false }
+            );
+        }
+        assert!(q.is_finished());
+        assert_eq!(q.kept(Direction::Forward) + q.kept(Direction::Backward), 4);
+        // The same errors without the terminal verdict: every step goes backward.
+        let mut r = PathState::new(one, &mut rng);
+        assert_eq!(
+            r.resolve([outcome(50.0, Verdict::Continue), back], &mut rng),
+            [Fate::Dropped, Fate::Kept { done: false }]
+        );
     }
 }

@@ -277,21 +277,26 @@ fn step_chunk(
         }
     }
 
-    // One-step error: mean pairwise W2 between the elites' Gaussians of each row.
+    // One-step error: mean pairwise W2 between the elites' Gaussians of each row, over the
+    // state outputs only.
+    // NOTE: the reward is left out. It is not fed back, so its error does not compound (the
+    // growth each direction is scored with is measured on states, `growth.rs`), and at a
+    // terminal step Hopper-like rewards jump by the healthy bonus: with it, the forward
+    // disagreement near a fall was the reward's, 20–50× the states' (docs/rollout.md §1).
     if with_error {
         let (em, es) = (
-            grow(&mut sc.elite_means, elites.len() * d),
-            grow(&mut sc.elite_stds, elites.len() * d),
+            grow(&mut sc.elite_means, elites.len() * s),
+            grow(&mut sc.elite_stds, elites.len() * s),
         );
         for i in 0..n {
             for (j, &m) in elites.iter().enumerate() {
                 let base = (m * n + i) * d;
-                em[j * d..(j + 1) * d].copy_from_slice(&mean[base..base + d]);
-                for k in 0..d {
-                    es[j * d + k] = std_from_logvar(logvar[base + k]);
+                em[j * s..(j + 1) * s].copy_from_slice(&mean[base..base + s]);
+                for k in 0..s {
+                    es[j * s + k] = std_from_logvar(logvar[base + k]);
                 }
             }
-            out.errors[i] = mean_pairwise_w2_diag(em, es, d)?;
+            out.errors[i] = mean_pairwise_w2_diag(em, es, s)?;
         }
     }
     Ok(())
