@@ -10,9 +10,10 @@
 # bytes of runs started with that budget), then the next stage raises them again.
 #   Hopper-v5, 3 seeds, stages 25 000 → 50 000 → 100 000 steps, one experiment per variant,
 #   in this order within each stage:
-#     sac, dembpo-forward-only, bmpo, mbpo, dembpo            → RUNS_ROOT/hopper-<variant>
+#     sac, dembpo, dembpo-forward-only, bmpo, mbpo            → RUNS_ROOT/hopper-<variant>
 #   (first what no earlier attempt has measured: the run folders have gone with the machine
-#   twice, and each stage's first variants are the ones a lost folder costs least to have run)
+#   twice, and each stage's first variants are the ones a lost folder costs least to have run.
+#   dembpo comes second since 7f81819 changed its rollouts; mbpo's 25k bytes are known twice)
 #   then sac, seed 0, to 300 000 (the paper's longer budget)   → RUNS_ROOT/sac-Hopper-v5-300k
 #   Walker2d-v5, 2 seeds, stages 25 000 → 50 000:
 #     the ablation (mbpo, dembpo-no-constraint, dembpo-forward-only, dembpo)
@@ -159,7 +160,7 @@ stage() {
 }
 for steps in 25000 50000 100000; do
   echo "==> Hopper-v5 stage: $steps steps ($(date -u +%FT%TZ))"
-  for variant in sac dembpo-forward-only bmpo mbpo dembpo; do
+  for variant in sac dembpo dembpo-forward-only bmpo mbpo; do
     kind=compare
     [[ "$variant" == dembpo-forward-only ]] && kind=ablation
     stage "$steps" "$runs/hopper-$variant" "$kind" --env Hopper-v5 --seeds 3 --only "$variant"
