@@ -110,7 +110,10 @@ SlurmctldPort=16817
 SlurmdPort=16818
 AuthType=auth/munge
 CredType=cred/munge
-AuthInfo=socket=$dir/munge/munge.socket
+# cred_expire: how long a requeued job waits before it may start again (default 120 s). The
+# wait is what keeps a restart off the node until the revoked credential of its last start has
+# expired; a test that starts it sooner can have it killed ("Job credential revoked").
+AuthInfo=socket=$dir/munge/munge.socket,cred_expire=10
 SlurmUser=root
 SlurmdUser=root
 StateSaveLocation=$dir/ctld
@@ -125,6 +128,9 @@ TaskPlugin=task/none
 SelectType=select/cons_tres
 SelectTypeParameters=CR_CPU
 SchedulerType=sched/backfill
+# a job whose begin time has passed (a requeued one) starts within a second or two, rather than
+# at the next of the default 30-s backfill and 60-s main passes
+SchedulerParameters=bf_interval=1,sched_interval=2
 MpiDefault=none
 SwitchType=switch/none
 JobAcctGatherType=jobacct_gather/none

@@ -396,19 +396,17 @@ fn wait_until(out: &Path, limit: Duration, what: &str, cond: impl Fn() -> bool) 
     }
 }
 
-/// A requeued task waits for its begin time (Slurm holds it about two minutes after a requeue);
-/// the test makes it eligible at once.
-fn start_again(out: &Path, job: &str) {
+/// A requeued task is back in the queue, where it waits for its begin time: `cred_expire` after
+/// the requeue, 10 s on the development cluster (`scripts/slurm-dev.sh`). It must not be started
+/// sooner: a start within the second of the requeue finds the credential of the last start
+/// still revoked on the node, and Slurm kills the job for good ("Job credential revoked").
+fn back_in_the_queue(out: &Path, job: &str) {
     wait_until(
         out,
         Duration::from_secs(60),
         "the task back in the queue",
         || squeue_state(job) == "PENDING",
     );
-    ok(cmd("scontrol")
-        .args(["update", &format!("JobId={job}"), "StartTime=now"])
-        .output()
-        .unwrap());
 }
 
 #[test]
@@ -466,7 +464,7 @@ fn a_requeued_task_continues_byte_identically() {
         || read_log().contains("requeueing"),
     );
     let stopped_at = last_step(&run);
-    start_again(&on_slurm, &job);
+    back_in_the_queue(&on_slurm, &job);
 
     // 2. `scontrol requeue` (SIGTERM to every process of the job, as a preemption) once the
     //    continued run has gone on for a while.
@@ -483,10 +481,17 @@ fn a_requeued_task_continues_byte_identically() {
         "the SIGTERM stop",
         || read_log().matches("dembpo exited with").count() == 2,
     );
-    start_again(&on_slurm, &job);
+    back_in_the_queue(&on_slurm, &job);
     wait_status(&on_slurm, Duration::from_secs(180), "the run done", |l| {
         l.ends_with(": 1 done")
     });
+    // the run is done once dembpo has marked its folder; the batch shell logs its exit after
+    wait_until(
+        &on_slurm,
+        Duration::from_secs(30),
+        "the batch shell's last line",
+        || read_log().contains("dembpo exited with 0"),
+    );
     let slurm_secs = start.elapsed().as_secs_f64();
 
     let log = read_log();
