@@ -180,7 +180,7 @@ impl PathState {
         // NOTE: a forward step into a terminal state is never traded for a backward one. The
         // backward model never makes a terminal transition, and near a fall the forward
         // members disagree most, so the split would otherwise drop the episode ends MBPO's
-        // pool holds and leave the critic to bootstrap past them (docs/rollout.md §1, step 4).
+        // pool holds and leave the critic to bootstrap past them (docs/rollout.md §1, step 5).
         let terminal = matches!(outcomes[0], Some(o) if o.verdict == Verdict::Terminal);
         if terminal && k[0] == 0 && k[1] > 0 {
             k = [1, k[1] - 1];

@@ -281,8 +281,8 @@ fn step_chunk(
     // state outputs only.
     // NOTE: the reward is left out. It is not fed back, so its error does not compound (the
     // growth each direction is scored with is measured on states, `growth.rs`), and at a
-    // terminal step Hopper-like rewards jump by the healthy bonus: with it, the forward
-    // disagreement near a fall was the reward's, 20–50× the states' (docs/rollout.md §1).
+    // terminal step Hopper-like rewards jump by the healthy bonus, so with it the forward error
+    // is largest exactly where an episode ends (docs/rollout.md §1, steps 2 and 5).
     if with_error {
         let (em, es) = (
             grow(&mut sc.elite_means, elites.len() * s),
