@@ -279,10 +279,9 @@ fn step_chunk(
 
     // One-step error: mean pairwise W2 between the elites' Gaussians of each row, over the
     // state outputs only.
-    // NOTE: the reward is left out. It is not fed back, so its error does not compound (the
-    // growth each direction is scored with is measured on states, `growth.rs`), and at a
-    // terminal step Hopper-like rewards jump by the healthy bonus, so with it the forward error
-    // is largest exactly where an episode ends (docs/rollout.md §1, steps 2 and 5).
+    // NOTE: the reward is left out. It is not fed back, so its error does not compound, and
+    // the growth each direction is scored with is measured on states (`growth.rs`;
+    // docs/rollout.md §1, step 2).
     if with_error {
         let (em, es) = (
             grow(&mut sc.elite_means, elites.len() * s),
