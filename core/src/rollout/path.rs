@@ -11,8 +11,8 @@ pub enum Verdict {
     /// The transition is valid and its path may continue.
     Continue,
     /// The transition is valid but ends its path: a forward step whose predicted successor is
-    /// terminal. If kept it is emitted with `done = true` and the direction closes; if dropped
-    /// (adaptive-error, the other direction won) nothing happens.
+    /// terminal. It is emitted with `done = true` and the direction closes; adaptive-split and
+    /// adaptive-error keep it over a backward prediction (adaptive-error only within ε).
     Terminal,
     /// The predicted state is not a valid state (e.g. a backward step's predecessor): the
     /// prediction is dropped and the direction closes.
@@ -247,7 +247,13 @@ impl PathState {
             }
         }
         if self.competitive {
+            // NOTE: as in adaptive-split, a forward step into a terminal state within ε is
+            // never traded for a backward one (docs/design.md §1.5): it is kept, its direction
+            // closes, and the backward prediction of this step is dropped.
+            let forward_ends = cand[0].is_some()
+                && matches!(outcomes[0], Some(o) if o.verdict == Verdict::Terminal);
             let winner = match cand {
+                _ if forward_ends => Some(0),
                 [Some(f), Some(b)] => {
                     if f < b || (f == b && coin(rng)) {
                         Some(0)
@@ -520,6 +526,48 @@ mod tests {
         let mut r = PathState::new(one, &mut rng);
         assert_eq!(
             r.resolve([outcome(50.0, Verdict::Continue), back], &mut rng),
+            [Fate::Dropped, Fate::Kept { done: false }]
+        );
+    }
+
+    #[test]
+    fn adaptive_error_never_drops_a_terminal_forward_step_within_epsilon() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+        let outcome = |error: f32, verdict| Some(StepOutcome { error, verdict });
+        let mode = RolloutMode::AdaptiveError {
+            horizon: 3,
+            epsilon: 10.0,
+        };
+        let back = outcome(0.1, Verdict::Continue);
+        // Backward's accumulated error is lower, which alone would keep its step; the forward
+        // prediction ends the episode, so it is the one kept, and backward goes on alone.
+        let mut p = PathState::new(mode, &mut rng);
+        assert_eq!(
+            p.resolve([outcome(5.0, Verdict::Terminal), back], &mut rng),
+            [Fate::Kept { done: true }, Fate::Dropped]
+        );
+        assert!(!p.wants(Direction::Forward));
+        assert!(p.wants(Direction::Backward));
+        assert_eq!(
+            p.resolve([None, back], &mut rng)[1],
+            Fate::Kept { done: false }
+        );
+        assert_eq!(
+            p.resolve([None, back], &mut rng)[1],
+            Fate::Kept { done: false }
+        );
+        assert!(p.is_finished());
+        // Beyond ε the terminal step closes its direction unkept, as any other would.
+        let mut q = PathState::new(mode, &mut rng);
+        assert_eq!(
+            q.resolve([outcome(11.0, Verdict::Terminal), back], &mut rng),
+            [Fate::Dropped, Fate::Kept { done: false }]
+        );
+        assert!(!q.wants(Direction::Forward));
+        // Without the terminal verdict the lower error wins.
+        let mut r = PathState::new(mode, &mut rng);
+        assert_eq!(
+            r.resolve([outcome(5.0, Verdict::Continue), back], &mut rng),
             [Fate::Dropped, Fate::Kept { done: false }]
         );
     }
