@@ -2,15 +2,19 @@
 bench (benches/sac_update.rs) and stable-baselines3's `SAC.train(gradient_steps=1)` — in one
 invocation, with the ratio (docs/design.md §3: bar >= 3x; SB3 measured 8.7 ms/update here).
 
-    bash benches/sac_vs_sb3.sh [--skip-cargo] [--markdown]     (sets up its pinned venv, then runs this)
+    bash benches/sac_vs_sb3.sh [--rounds N] [--skip-cargo] [--markdown]   (sets up its pinned venv, then runs this)
 
 Both sides use 2 threads. SB3: SAC("MlpPolicy") on Hopper-v5 with its defaults (256x256 ReLU,
 batch 256, automatic entropy), the replay buffer filled by 2 000 random steps through `learn`
 (learning_starts = 2 000, so no update happens there), then `model.train(1, 256)` timed as the
-median of 15 samples, each the mean of enough updates to last >= 0.5 s, after 50 warm-up
-updates. Each side also runs on one thread timed in thread CPU time (dembpo's
+median of 5 samples per round (15 with --skip-cargo), each the mean of enough updates to last
+>= 0.5 s, after 20 warm-up updates. Each side also runs on one thread timed in thread CPU time (dembpo's
 `update_hopper_1t`, SB3 with `torch.set_num_threads(1)` and `time.thread_time`), which time
-spent descheduled on a shared machine does not inflate. One SB3 update samples its batch from the buffer; ours gets a fixed batch (sampling
+spent descheduled on a shared machine does not inflate. The two sides take turns: each of
+`--rounds` rounds (default 5) times dembpo (one short criterion run of the bench executable)
+and then SB3 (5 samples), on 2 threads and then on 1, and the ratio printed is the median of the
+rounds' ratios, with their range, so that a host whose speed drifts between minutes slows both
+sides of a ratio alike. One SB3 update samples its batch from the buffer; ours gets a fixed batch (sampling
 256 rows is ~10 us of the loop, outside the update). dembpo: criterion's median, read from
 $CARGO_TARGET_DIR/criterion (default target/). The load average before and after is printed,
 since the machine is shared.
@@ -33,14 +37,22 @@ def load():
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def run_cargo():
-    env = dict(os.environ)
-    subprocess.run(
-        ["cargo", "bench", "-p", "dembpo-benches", "--bench", "sac_update"],
+def bench_executable():
+    """Builds benches/sac_update.rs and returns its executable (cargo's JSON messages)."""
+    out = subprocess.run(
+        ["cargo", "bench", "-p", "dembpo-benches", "--bench", "sac_update", "--no-run",
+         "--message-format=json"],
         cwd=ROOT,
-        env=env,
         check=True,
-    )
+        stdout=subprocess.PIPE,
+        text=True,
+    ).stdout
+    for line in out.splitlines():
+        msg = json.loads(line)
+        if msg.get("reason") == "compiler-artifact" and msg.get("executable") \
+                and msg["target"]["name"] == "sac_update":
+            return msg["executable"]
+    raise SystemExit("error: cargo built no sac_update bench executable")
 
 
 def ours_seconds(name="update_hopper"):
@@ -50,59 +62,103 @@ def ours_seconds(name="update_hopper"):
         return json.load(f)["median"]["point_estimate"] * 1e-9
 
 
-def sb3_seconds(threads=THREADS, clock=time.perf_counter):
-    import gymnasium as gym
-    import torch
-    from stable_baselines3 import SAC
+def run_ours(exe, name):
+    """One short criterion measurement of `sac/NAME`; returns its median in seconds."""
+    run = subprocess.run(
+        [exe, "--bench", f"^sac/{name}$", "--warm-up-time", "1", "--measurement-time", "4"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    if run.returncode != 0:
+        raise SystemExit(f"error: {exe} failed ({run.returncode}):\n{run.stderr}")
+    return ours_seconds(name)
 
-    torch.set_num_threads(threads)
-    env = gym.make("Hopper-v5")
-    model = SAC("MlpPolicy", env, learning_starts=2_000, batch_size=256, seed=0, device="cpu")
-    model.learn(total_timesteps=2_000)
-    for _ in range(50):
-        model.train(gradient_steps=1, batch_size=256)
-    t0 = clock()
-    model.train(gradient_steps=1, batch_size=256)
-    once = max(clock() - t0, 1e-6)
-    iters = max(1, int(0.5 / once))
-    samples = []
-    for _ in range(15):
+
+class Sb3:
+    """stable-baselines3's SAC on Hopper-v5, its buffer filled once; `seconds` times updates."""
+
+    def __init__(self):
+        import gymnasium as gym
+        import torch
+        from stable_baselines3 import SAC
+
+        self.torch = torch
+        torch.set_num_threads(THREADS)
+        env = gym.make("Hopper-v5")
+        self.model = SAC("MlpPolicy", env, learning_starts=2_000, batch_size=256, seed=0,
+                         device="cpu")
+        self.model.learn(total_timesteps=2_000)
+
+    def seconds(self, threads, clock, samples):
+        self.torch.set_num_threads(threads)
+        train = lambda: self.model.train(gradient_steps=1, batch_size=256)  # noqa: E731
+        for _ in range(20):
+            train()
         t0 = clock()
-        for _ in range(iters):
-            model.train(gradient_steps=1, batch_size=256)
-        samples.append((clock() - t0) / iters)
-    return statistics.median(samples), torch.__version__
+        train()
+        iters = max(1, int(0.5 / max(clock() - t0, 1e-6)))
+        times = []
+        for _ in range(samples):
+            t0 = clock()
+            for _ in range(iters):
+                train()
+            times.append((clock() - t0) / iters)
+        return statistics.median(times)
 
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("--skip-cargo", action="store_true", help="reuse the last criterion result")
+    p.add_argument("--skip-cargo", action="store_true",
+                   help="reuse the last criterion results (one SB3 round, nothing interleaved)")
+    p.add_argument("--rounds", type=int, default=5,
+                   help="interleaved rounds of both sides (default 5)")
     p.add_argument("--markdown", action="store_true")
     a = p.parse_args()
+    if a.rounds < 1:
+        raise SystemExit("error: --rounds must be at least 1")
     before = load()
-    if not a.skip_cargo:
-        run_cargo()
-    ours = ours_seconds()
-    ours_1t = ours_seconds("update_hopper_1t")
-    theirs, torch_version = sb3_seconds()
-    theirs_1t, _ = sb3_seconds(threads=1, clock=time.thread_time)
+    exe = None if a.skip_cargo else bench_executable()
+    sb3 = Sb3()
+    # (name, our bench, SB3 threads, SB3 clock): each round measures the four in this order, so
+    # a host whose speed drifts from minute to minute slows both sides of a ratio alike
+    kinds = [
+        ("2 threads, wall", "update_hopper", THREADS, time.perf_counter),
+        ("1 thread, thread CPU time", "update_hopper_1t", 1, time.thread_time),
+    ]
+    rounds = 1 if a.skip_cargo else a.rounds
+    per = {name: [] for name, *_ in kinds}
+    for r in range(rounds):
+        for name, bench, threads, clock in kinds:
+            ours = ours_seconds(bench) if exe is None else run_ours(exe, bench)
+            theirs = sb3.seconds(threads, clock, samples=5 if rounds > 1 else 15)
+            per[name].append((ours, theirs))
+            if not a.markdown:
+                print(f"round {r + 1}/{rounds}, {name}: dembpo {ours * 1e3:.3f} ms, "
+                      f"SB3 {theirs * 1e3:.3f} ms, {theirs / ours:.2f}x", flush=True)
     after = load()
     import stable_baselines3
 
-    rows = [
-        ("2 threads, wall", ours, theirs),
-        ("1 thread, thread CPU time", ours_1t, theirs_1t),
-    ]
+    def summary(pairs):
+        ratios = [t / o for o, t in pairs]
+        return (statistics.median(o for o, _ in pairs), statistics.median(t for _, t in pairs),
+                statistics.median(ratios), min(ratios), max(ratios))
+
+    peer = f"SB3 {stable_baselines3.__version__} (torch {sb3.torch.__version__})"
     if a.markdown:
-        print(f"| SAC update, Hopper dims, batch 256 | dembpo | SB3 {stable_baselines3.__version__} "
-              f"(torch {torch_version}) | ratio | bar |")
-        print("|---|---:|---:|---:|---:|")
-        for name, o, t in rows:
-            print(f"| {name} | {o * 1e3:.2f} ms | {t * 1e3:.2f} ms | {t / o:.2f}x | >= 3x |")
+        print(f"| SAC update, Hopper dims, batch 256 | dembpo | {peer} | ratio, median of "
+              f"{rounds} round(s) | range | bar |")
+        print("|---|---:|---:|---:|---:|---:|")
+        for name, pairs in per.items():
+            o, t, med, lo, hi = summary(pairs)
+            print(f"| {name} | {o * 1e3:.2f} ms | {t * 1e3:.2f} ms | {med:.2f}x | "
+                  f"{lo:.2f}-{hi:.2f}x | >= 3x |")
     else:
-        for name, o, t in rows:
-            print(f"{name}: dembpo {o * 1e3:.3f} ms, SB3 {stable_baselines3.__version__} "
-                  f"(torch {torch_version}) {t * 1e3:.3f} ms, ratio {t / o:.2f}x (bar >= 3x)")
+        for name, pairs in per.items():
+            o, t, med, lo, hi = summary(pairs)
+            print(f"{name}: dembpo {o * 1e3:.3f} ms, {peer} {t * 1e3:.3f} ms (medians of "
+                  f"{rounds} round(s)); ratio {med:.2f}x, rounds {lo:.2f}-{hi:.2f}x (bar >= 3x)")
         print(f"(docs/design.md reference for SB3: {SB3_REFERENCE_MS} ms/update, 2 threads, idle machine)")
     print(f"load average before: {before}; after: {after}")
 
