@@ -1,14 +1,19 @@
 """Side-by-side: the NN engine's criterion benches (benches/nn_engine.rs) and the same workloads
 in PyTorch, in one invocation, with ratios (docs/design.md §3; issue 4).
 
-    bash benches/nn_vs_torch.sh [--skip-cargo] [--markdown]     (sets up its pinned venv, then runs this)
+    bash benches/nn_vs_torch.sh [--rounds N] [--skip-cargo] [--markdown]   (sets up its pinned venv, then runs this)
 
 Both sides use 2 threads, timed on the wall clock; then both again on 1 thread, timed in thread
-CPU time (rows `*_1t`), which other jobs on a shared machine do not distort. PyTorch figures are
-medians of 15 samples (each the mean of enough iterations to last ≥ 0.2 s, after warm-up); ours
-are criterion's medians, read from $CARGO_TARGET_DIR/criterion (default target/). FLOP counts are the GEMMs' (2 per multiply-add):
-a training step is forward + parameter gradients + input gradients of all layers but the first.
-The load average before and after is printed, since the machine is shared.
+CPU time (rows `*_1t`), which other jobs on a shared machine do not distort. The two sides take
+turns: each of `--rounds` rounds (default 3) runs, workload by workload, one short criterion
+measurement of ours (the bench executable, filtered to that workload) and then PyTorch's, so a
+host whose speed drifts between minutes slows both sides of a ratio alike; the speed-up printed
+is the median of the rounds' ratios, with their range. PyTorch figures are medians of 7 samples
+per round (15 with --skip-cargo; each the mean of enough iterations to last ≥ 0.2 s, after
+warm-up); ours are criterion's medians, read from $CARGO_TARGET_DIR/criterion (default target/).
+FLOP counts are the GEMMs' (2 per multiply-add): a training step is forward + parameter
+gradients + input gradients of all layers but the first. The load average before and after is
+printed, since the machine is shared.
 """
 
 import argparse
@@ -60,7 +65,7 @@ def forward_flops(dims, rows):
 
 def torch_sgemm():
     a, b = torch.rand(256, 256), torch.rand(256, 256)
-    return median_seconds(lambda: torch.mm(a, b)), 2 * 256**3
+    return (lambda: torch.mm(a, b)), 2 * 256**3, {}
 
 
 def torch_critic_step():
@@ -79,7 +84,7 @@ def torch_critic_step():
         loss.backward()
         opt.step()
 
-    return median_seconds(step), train_flops(dims, BATCH)
+    return step, train_flops(dims, BATCH), {}
 
 
 def ensemble(dims, requires_grad):
@@ -122,7 +127,7 @@ def torch_ensemble_step():
         loss.backward()
         opt.step()
 
-    return median_seconds(step), MEMBERS * train_flops(dims, BATCH)
+    return step, MEMBERS * train_flops(dims, BATCH), {}
 
 
 def torch_ensemble_forward():
@@ -135,24 +140,48 @@ def torch_ensemble_forward():
         with torch.no_grad():
             ensemble_forward(*params, x)
 
-    return median_seconds(fwd, samples=7, min_sample=0.0, warmup=2), forward_flops(
-        dims, MEMBERS * per_member
-    )
+    return fwd, forward_flops(dims, MEMBERS * per_member), {"min_sample": 0.0, "warmup": 2}
 
 
-def ours(skip_cargo):
+NAMES = ["sgemm_256", "sgemm_256_portable", "critic_step", "ensemble_step", "ensemble_forward"]
+WORKLOADS = NAMES + [n + "_1t" for n in NAMES if n != "sgemm_256_portable"]
+BUILDERS = {
+    "sgemm_256": torch_sgemm,
+    "critic_step": torch_critic_step,
+    "ensemble_step": torch_ensemble_step,
+    "ensemble_forward": torch_ensemble_forward,
+}
+
+
+def bench_executable():
+    """Builds benches/nn_engine.rs and returns its executable (cargo's JSON messages)."""
+    out = subprocess.run(
+        ["cargo", "bench", "-p", "dembpo-benches", "--bench", "nn_engine", "--no-run",
+         "--message-format=json"],
+        cwd=ROOT, check=True, stdout=subprocess.PIPE, text=True,
+    ).stdout
+    for line in out.splitlines():
+        msg = json.loads(line)
+        if msg.get("reason") == "compiler-artifact" and msg.get("executable") \
+                and msg["target"]["name"] == "nn_engine":
+            return msg["executable"]
+    raise SystemExit("error: cargo built no nn_engine bench executable")
+
+
+def ours(exe, name):
+    """Criterion's median of `nn/NAME` in seconds: measured now by `exe`, or (exe None) the last
+    result on disk."""
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    if not skip_cargo:
-        subprocess.run(
-            ["cargo", "bench", "--bench", "nn_engine", "--", "--noplot"],
-            cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
+    if exe is not None:
+        run = subprocess.run(
+            [exe, "--bench", f"^nn/{name}$", "--noplot", "--warm-up-time", "1",
+             "--measurement-time", "3"],
+            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
         )
-    out = {}
-    names = ["sgemm_256", "sgemm_256_portable", "critic_step", "ensemble_step", "ensemble_forward"]
-    for name in names + [n + "_1t" for n in names if n != "sgemm_256_portable"]:
-        est = json.loads((target / "criterion" / "nn" / name / "new" / "estimates.json").read_text())
-        out[name] = est["median"]["point_estimate"] * 1e-9
-    return out
+        if run.returncode != 0:
+            raise SystemExit(f"error: {exe} failed ({run.returncode}):\n{run.stderr}")
+    est = json.loads((target / "criterion" / "nn" / name / "new" / "estimates.json").read_text())
+    return est["median"]["point_estimate"] * 1e-9
 
 
 def load():
@@ -165,50 +194,64 @@ def fmt_time(s):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--skip-cargo", action="store_true", help="reuse the last criterion results")
+    ap.add_argument("--skip-cargo", action="store_true",
+                    help="reuse the last criterion results (one PyTorch round, nothing interleaved)")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (default 3)")
     ap.add_argument("--markdown", action="store_true", help="print a RESULTS.md table")
     args = ap.parse_args()
+    if args.rounds < 1:
+        raise SystemExit("error: --rounds must be at least 1")
     global CLOCK
     load_before = load()
+    exe = None if args.skip_cargo else bench_executable()
+    rounds = 1 if args.skip_cargo else args.rounds
+    samples = 15 if rounds == 1 else 7
+    # PyTorch's workloads, built once per thread count (their tensors are the inputs)
     torch.set_num_threads(THREADS)
-    sgemm = torch_sgemm()
-    peer = {
-        "sgemm_256": sgemm,
-        "sgemm_256_portable": sgemm,
-        "critic_step": torch_critic_step(),
-        "ensemble_step": torch_ensemble_step(),
-        "ensemble_forward": torch_ensemble_forward(),
-    }
-    # one thread, in thread CPU time: what a loaded machine does not distort
+    built = {name: BUILDERS[name]() for name in BUILDERS}
     torch.set_num_threads(1)
-    CLOCK = time.thread_time
-    peer["sgemm_256_1t"] = torch_sgemm()
-    peer["critic_step_1t"] = torch_critic_step()
-    peer["ensemble_step_1t"] = torch_ensemble_step()
-    peer["ensemble_forward_1t"] = torch_ensemble_forward()
+    built.update({name + "_1t": BUILDERS[name]() for name in BUILDERS})
+    built["sgemm_256_portable"] = built["sgemm_256"]
+    pairs = {name: [] for name in WORKLOADS}
+    for r in range(rounds):
+        for name in WORKLOADS:
+            # one thread, in thread CPU time: what a loaded machine does not distort
+            one = name.endswith("_1t")
+            torch.set_num_threads(1 if one else THREADS)
+            CLOCK = time.thread_time if one else time.perf_counter
+            t_ours = ours(exe, name)
+            fn, _, kw = built[name]
+            t_peer = median_seconds(fn, samples=min(samples, 7) if kw else samples, **kw)
+            pairs[name].append((t_ours, t_peer))
+            if not args.markdown:
+                print(f"round {r + 1}/{rounds} {name}: dembpo {fmt_time(t_ours)}, "
+                      f"PyTorch {fmt_time(t_peer)}, {t_peer / t_ours:.2f}×", flush=True)
     CLOCK = time.perf_counter
-    mine = ours(args.skip_cargo)
     load_after = load()
     bars = {"critic_step": 2.0, "ensemble_step": 1.5, "ensemble_forward": 1.5}  # docs/design.md §3, issue 17
     bars.update({k + "_1t": v for k, v in bars.items()})
     rows = []
-    for name, (t_peer, flops) in peer.items():
-        t_ours = mine[name]
-        ratio = t_peer / t_ours
+    for name in WORKLOADS:
+        flops = built[name][1]
+        t_ours = statistics.median(o for o, _ in pairs[name])
+        t_peer = statistics.median(p for _, p in pairs[name])
+        ratios = [p / o for o, p in pairs[name]]
+        ratio = statistics.median(ratios)
         bar = bars.get(name)
         verdict = "" if bar is None else ("meets" if ratio >= bar else "short of") + f" ≥ {bar}×"
-        rows.append((name, t_ours, flops / t_ours / 1e9, t_peer, flops / t_peer / 1e9, ratio, verdict))
+        rows.append((name, t_ours, flops / t_ours / 1e9, t_peer, flops / t_peer / 1e9, ratio,
+                     f"{min(ratios):.2f}–{max(ratios):.2f}×", verdict))
     print(f"torch {torch.__version__} (MKL: {torch.backends.mkl.is_available()}), {THREADS} threads; "
-          f"load average {load_before} → {load_after}")
+          f"{rounds} round(s); load average {load_before} → {load_after}")
     if args.markdown:
-        print("| workload | dembpo (median) | GFLOP/s | PyTorch (median) | GFLOP/s | speed-up | bar |")
-        print("|---|---|---|---|---|---|---|")
+        print("| workload | dembpo (median) | GFLOP/s | PyTorch (median) | GFLOP/s | speed-up | rounds | bar |")
+        print("|---|---|---|---|---|---|---|---|")
         for r in rows:
-            print(f"| {r[0]} | {fmt_time(r[1])} | {r[2]:.0f} | {fmt_time(r[3])} | {r[4]:.0f} | {r[5]:.2f}× | {r[6]} |")
+            print(f"| {r[0]} | {fmt_time(r[1])} | {r[2]:.0f} | {fmt_time(r[3])} | {r[4]:.0f} | {r[5]:.2f}× | {r[6]} | {r[7]} |")
     else:
-        print(f"{'workload':18} {'dembpo':>12} {'GFLOP/s':>8} {'PyTorch':>12} {'GFLOP/s':>8} {'ratio':>7}  bar")
+        print(f"{'workload':20} {'dembpo':>12} {'GFLOP/s':>8} {'PyTorch':>12} {'GFLOP/s':>8} {'ratio':>7} {'rounds':>12}  bar")
         for r in rows:
-            print(f"{r[0]:18} {fmt_time(r[1]):>12} {r[2]:8.0f} {fmt_time(r[3]):>12} {r[4]:8.0f} {r[5]:6.2f}×  {r[6]}")
+            print(f"{r[0]:20} {fmt_time(r[1]):>12} {r[2]:8.0f} {fmt_time(r[3]):>12} {r[4]:8.0f} {r[5]:6.2f}× {r[6]:>12}  {r[7]}")
 
 
 if __name__ == "__main__":

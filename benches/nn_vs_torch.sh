@@ -4,9 +4,10 @@
 # it, which runs `cargo bench --bench nn_engine` and the same workloads in PyTorch and prints the
 # ratios (docs/design.md §3).
 #
-#   bash benches/nn_vs_torch.sh [--skip-cargo] [--markdown]
+#   bash benches/nn_vs_torch.sh [--rounds N] [--skip-cargo] [--markdown]
 #
-# Arguments go to nn_vs_torch.py (--skip-cargo: reuse the last criterion results).
+# Arguments go to nn_vs_torch.py (--rounds: interleaved rounds of the two sides, default 3;
+# --skip-cargo: reuse the last criterion results).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 py="$(bash "$root/scripts/venv.sh" bench "$root/benches/requirements-bench.txt")"
