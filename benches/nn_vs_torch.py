@@ -17,17 +17,15 @@ printed, since the machine is shared.
 """
 
 import argparse
-import json
-import os
 import pathlib
 import statistics
-import subprocess
 import time
 
 import torch
 import torch.nn.functional as F
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+from rounds import bench_executable, criterion_median, median_seconds, run_criterion
+
 THREADS = 2
 SA, TARGETS, BATCH, MEMBERS, ROLLOUT = 14, 12, 256, 7, 100_000
 MBPO_DECAY = [2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4]
@@ -36,21 +34,9 @@ MBPO_DECAY = [2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4]
 CLOCK = time.perf_counter
 
 
-def median_seconds(fn, samples=15, min_sample=0.2, warmup=5):
+def timed(fn, samples=15, min_sample=0.2, warmup=5):
     """Median over `samples` of the mean time per call, on CLOCK (wall, or thread CPU time)."""
-    for _ in range(warmup):
-        fn()
-    t0 = CLOCK()
-    fn()
-    once = max(CLOCK() - t0, 1e-7)
-    iters = max(1, int(min_sample / once))
-    out = []
-    for _ in range(samples):
-        t0 = CLOCK()
-        for _ in range(iters):
-            fn()
-        out.append((CLOCK() - t0) / iters)
-    return statistics.median(out)
+    return median_seconds(fn, CLOCK, samples, min_sample, warmup)
 
 
 def train_flops(dims, rows):
@@ -153,35 +139,12 @@ BUILDERS = {
 }
 
 
-def bench_executable():
-    """Builds benches/nn_engine.rs and returns its executable (cargo's JSON messages)."""
-    out = subprocess.run(
-        ["cargo", "bench", "-p", "dembpo-benches", "--bench", "nn_engine", "--no-run",
-         "--message-format=json"],
-        cwd=ROOT, check=True, stdout=subprocess.PIPE, text=True,
-    ).stdout
-    for line in out.splitlines():
-        msg = json.loads(line)
-        if msg.get("reason") == "compiler-artifact" and msg.get("executable") \
-                and msg["target"]["name"] == "nn_engine":
-            return msg["executable"]
-    raise SystemExit("error: cargo built no nn_engine bench executable")
-
-
 def ours(exe, name):
     """Criterion's median of `nn/NAME` in seconds: measured now by `exe`, or (exe None) the last
     result on disk."""
-    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    if exe is not None:
-        run = subprocess.run(
-            [exe, "--bench", f"^nn/{name}$", "--noplot", "--warm-up-time", "1",
-             "--measurement-time", "3"],
-            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-        )
-        if run.returncode != 0:
-            raise SystemExit(f"error: {exe} failed ({run.returncode}):\n{run.stderr}")
-    est = json.loads((target / "criterion" / "nn" / name / "new" / "estimates.json").read_text())
-    return est["median"]["point_estimate"] * 1e-9
+    if exe is None:
+        return criterion_median("nn", name)
+    return run_criterion(exe, "nn", name)
 
 
 def load():
@@ -203,7 +166,7 @@ def main():
         raise SystemExit("error: --rounds must be at least 1")
     global CLOCK
     load_before = load()
-    exe = None if args.skip_cargo else bench_executable()
+    exe = None if args.skip_cargo else bench_executable("nn_engine")
     rounds = 1 if args.skip_cargo else args.rounds
     samples = 15 if rounds == 1 else 7
     # PyTorch's workloads, built once per thread count (their tensors are the inputs)
@@ -221,7 +184,7 @@ def main():
             CLOCK = time.thread_time if one else time.perf_counter
             t_ours = ours(exe, name)
             fn, _, kw = built[name]
-            t_peer = median_seconds(fn, samples=min(samples, 7) if kw else samples, **kw)
+            t_peer = timed(fn, samples=min(samples, 7) if kw else samples, **kw)
             pairs[name].append((t_ours, t_peer))
             if not args.markdown:
                 print(f"round {r + 1}/{rounds} {name}: dembpo {fmt_time(t_ours)}, "

@@ -21,14 +21,12 @@ since the machine is shared.
 """
 
 import argparse
-import json
 import os
-import pathlib
 import statistics
-import subprocess
 import time
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+from rounds import bench_executable, criterion_median, median_seconds, run_criterion
+
 THREADS = 2
 SB3_REFERENCE_MS = 8.7  # docs/design.md §3
 
@@ -37,43 +35,12 @@ def load():
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def bench_executable():
-    """Builds benches/sac_update.rs and returns its executable (cargo's JSON messages)."""
-    out = subprocess.run(
-        ["cargo", "bench", "-p", "dembpo-benches", "--bench", "sac_update", "--no-run",
-         "--message-format=json"],
-        cwd=ROOT,
-        check=True,
-        stdout=subprocess.PIPE,
-        text=True,
-    ).stdout
-    for line in out.splitlines():
-        msg = json.loads(line)
-        if msg.get("reason") == "compiler-artifact" and msg.get("executable") \
-                and msg["target"]["name"] == "sac_update":
-            return msg["executable"]
-    raise SystemExit("error: cargo built no sac_update bench executable")
-
-
-def ours_seconds(name="update_hopper"):
-    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    est = target / "criterion" / "sac" / name / "new" / "estimates.json"
-    with open(est) as f:
-        return json.load(f)["median"]["point_estimate"] * 1e-9
-
-
 def run_ours(exe, name):
-    """One short criterion measurement of `sac/NAME`; returns its median in seconds."""
-    run = subprocess.run(
-        [exe, "--bench", f"^sac/{name}$", "--warm-up-time", "1", "--measurement-time", "4"],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    if run.returncode != 0:
-        raise SystemExit(f"error: {exe} failed ({run.returncode}):\n{run.stderr}")
-    return ours_seconds(name)
+    """`sac/NAME`'s median in seconds: one short criterion run by `exe`, or (exe None) the last
+    result on disk."""
+    if exe is None:
+        return criterion_median("sac", name)
+    return run_criterion(exe, "sac", name, seconds=4)
 
 
 class Sb3:
@@ -93,19 +60,8 @@ class Sb3:
 
     def seconds(self, threads, clock, samples):
         self.torch.set_num_threads(threads)
-        train = lambda: self.model.train(gradient_steps=1, batch_size=256)  # noqa: E731
-        for _ in range(20):
-            train()
-        t0 = clock()
-        train()
-        iters = max(1, int(0.5 / max(clock() - t0, 1e-6)))
-        times = []
-        for _ in range(samples):
-            t0 = clock()
-            for _ in range(iters):
-                train()
-            times.append((clock() - t0) / iters)
-        return statistics.median(times)
+        return median_seconds(lambda: self.model.train(gradient_steps=1, batch_size=256),
+                              clock, samples, min_sample=0.5, warmup=20)
 
 
 def main():
@@ -119,7 +75,7 @@ def main():
     if a.rounds < 1:
         raise SystemExit("error: --rounds must be at least 1")
     before = load()
-    exe = None if a.skip_cargo else bench_executable()
+    exe = None if a.skip_cargo else bench_executable("sac_update")
     sb3 = Sb3()
     # (name, our bench, SB3 threads, SB3 clock): each round measures the four in this order, so
     # a host whose speed drifts from minute to minute slows both sides of a ratio alike
@@ -131,7 +87,7 @@ def main():
     per = {name: [] for name, *_ in kinds}
     for r in range(rounds):
         for name, bench, threads, clock in kinds:
-            ours = ours_seconds(bench) if exe is None else run_ours(exe, bench)
+            ours = run_ours(exe, bench)
             theirs = sb3.seconds(threads, clock, samples=5 if rounds > 1 else 15)
             per[name].append((ours, theirs))
             if not a.markdown:
