@@ -17,8 +17,9 @@ everything from then to the round at 5 500 (env steps 5 250–5 499 with their 2
 sampling, logging) is one round's cost; divided by its 5 000 policy updates it is the loop's
 cost per policy update. The third round's own model and rollout time is not counted.
 
-SB3: `SAC.train(gradient_steps=1, batch_size=256)` at Hopper dims, timed exactly as
-`benches/sac_vs_sb3.py` times it. PyTorch: `benches/nn_vs_torch.py`'s ensemble train step (7
+SB3: `SAC.train(gradient_steps=1, batch_size=256)` at Hopper dims, timed as
+`benches/sac_vs_sb3.py` times it (7 samples), right after each timed round; the repeat kept is
+the one of median ratio. PyTorch: `benches/nn_vs_torch.py`'s ensemble train step (7
 members 4×200, batch 256 each). Both peers use the same thread count as dembpo. The load average
 before and after is printed: the machine is shared, so stop other work (SIGSTOP) first.
 """
@@ -152,36 +153,45 @@ def main():
     before = load()
     target, binary = build()
     base = target / "loop-bench" / f"{cpu_kind()}-{binary_id(binary)}-t{a.threads}"
+    sb3 = None
+    if not a.skip_peers:
+        import torch
+        from sac_vs_sb3 import Sb3
+        import nn_vs_torch
+
+        torch.set_num_threads(a.threads)
+        sb3 = Sb3()
+    # each timed round is followed by SB3's update in the same minute, so that a host whose
+    # speed drifts slows both sides of a repeat's ratio alike; the median repeat is kept
     results = {}
     for variant in a.variants.split(","):
         state = base / variant
         make_state(binary, state, variant, a.threads)
-        runs = [timed_round(binary, state, base / f"{variant}-timed") for _ in range(a.repeats)]
-        runs.sort(key=lambda r: sum(r[0].values()))
+        runs = []
+        for _ in range(a.repeats):
+            phases, wall = timed_round(binary, state, base / f"{variant}-timed")
+            theirs = None if sb3 is None else sb3.seconds(a.threads, time.perf_counter, samples=7)
+            runs.append((phases, wall, theirs))
+        runs.sort(key=lambda r: sum(r[0].values()) / (r[2] or 1.0))
         results[variant] = runs[len(runs) // 2]
     peers = {}
-    if not a.skip_peers:
-        import torch
-        from sac_vs_sb3 import sb3_seconds
-        import nn_vs_torch
-
+    if sb3 is not None:
         torch.set_num_threads(a.threads)
-        peers["sb3"], torch_version = sb3_seconds(threads=a.threads)
-        torch.set_num_threads(a.threads)
-        peers["torch_ensemble_step"], _flops = nn_vs_torch.torch_ensemble_step()
+        fn, _flops, _ = nn_vs_torch.torch_ensemble_step()
+        peers["torch_ensemble_step"] = nn_vs_torch.timed(fn)
+        torch_version = torch.__version__
     after = load()
     updates = ROUND * G
     print(f"CPU: {cpu_name()} ({cpu_kind()} kernels), {a.threads} thread(s); "
           f"load average before: {before}; after: {after}")
-    sb3 = peers.get("sb3")
     if a.markdown:
         print("| variant | model | rollouts | policy | other | round | per policy update | SB3 bare update | SB3 / ours | bar |")
         print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for variant, (ph, wall) in results.items():
+    for variant, (ph, wall, theirs) in results.items():
         total = sum(ph.values())
         per = total / updates
-        ratio = f"{sb3 / per:.2f}x" if sb3 else "-"
-        sb3_ms = f"{sb3 * 1e3:.2f} ms" if sb3 else "-"
+        ratio = f"{theirs / per:.2f}x" if theirs else "-"
+        sb3_ms = f"{theirs * 1e3:.2f} ms" if theirs else "-"
         if a.markdown:
             print(f"| {variant} | {ph['model']:.1f} s | {ph['rollout']:.1f} s | {ph['policy']:.1f} s | "
                   f"{ph['other']:.1f} s | {total:.1f} s | {per * 1e3:.2f} ms | {sb3_ms} | {ratio} | >= 5x |")
