@@ -27,13 +27,14 @@ fn write_run_to(dir: &Path, scale: f64, last_eval: u32) {
     }
     std::fs::write(dir.join("eval.csv"), csv).unwrap();
     let mut model = String::from(
-        "round,step,model/lambda,model/bias_w2_before,model/bias_w2_after,model/shift_w2_before,model/shift_w2_after\n",
+        "round,step,model/lambda,model/bias_w2_before,model/bias_w2_after,model/shift_w2_before,model/shift_w2_after,rollout/kept,rollout/terminal\n",
     );
     for r in 0..5 {
         model += &format!(
-            "{r},{},{},1.0,0.9,0.5,0.4\n",
+            "{r},{},{},1.0,0.9,0.5,0.4,100000,{}\n",
             250 * (r + 1),
-            0.8 - 0.1 * r as f64
+            0.8 - 0.1 * r as f64,
+            2000 + 100 * r
         );
     }
     std::fs::write(dir.join("model.csv"), model).unwrap();
@@ -87,6 +88,15 @@ fn experiment_plot_and_table() {
         (1000, 640)
     );
     assert_eq!(png_size(&exp.join("mbpo/seed1/model-w2.png")), (1000, 640));
+    // a constant column still draws (its axis is ±5 % of its value), and a share of two columns
+    assert_eq!(
+        png_size(&exp.join("dembpo/seed1/model-kept.png")),
+        (1000, 640)
+    );
+    assert_eq!(
+        png_size(&exp.join("mbpo/seed0/model-episode-ends.png")),
+        (1000, 640)
+    );
 }
 
 #[test]

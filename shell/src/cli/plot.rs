@@ -138,6 +138,17 @@ const MODEL_FIGURES: [(&str, &str, &[&str]); 8] = [
     ),
 ];
 
+/// Figures of one `model.csv` column as a share of another, in percent: (file, axis label,
+/// series name, numerator, denominator).
+const SHARE_FIGURES: [(&str, &str, &str, &str, &str); 1] = [(
+    // what the adaptive split's terminal rule is about (docs/rollout.md §1, step 5)
+    "model-episode-ends.png",
+    "episode ends, % of the transitions kept",
+    "rollout/terminal ÷ rollout/kept",
+    "rollout/terminal",
+    "rollout/kept",
+)];
+
 pub fn run(args: PlotArgs) -> anyhow::Result<()> {
     let mut groups = collect(&args.dirs)?;
     if let Some(until) = args.until {
@@ -184,11 +195,26 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
             }
             let t = Table::read(&model_csv)?;
             let Some(x) = t.column("step") else { continue };
-            for (file, y_label, cols) in MODEL_FIGURES {
-                let series: Vec<(String, Vec<f64>)> = cols
+            let shares = SHARE_FIGURES
+                .iter()
+                .map(|&(file, y_label, name, num, den)| {
+                    let share = t.column(num).zip(t.column(den)).map(|(n, d)| {
+                        let pct = n.iter().zip(&d).map(|(n, d)| 100.0 * n / d).collect();
+                        (name.to_string(), pct)
+                    });
+                    (file, y_label, share.into_iter().collect::<Vec<_>>())
+                });
+            let columns = MODEL_FIGURES.iter().map(|&(file, y_label, cols)| {
+                let series = cols
                     .iter()
                     .filter_map(|c| t.column(c).map(|v| (c.to_string(), v)))
-                    // A column the variant never fills (e.g. the split of a forward rollout).
+                    .collect::<Vec<_>>();
+                (file, y_label, series)
+            });
+            for (file, y_label, series) in columns.chain(shares) {
+                // A column the variant never fills (e.g. the split of a forward rollout).
+                let series: Vec<(String, Vec<f64>)> = series
+                    .into_iter()
                     .filter(|(_, v)| v.iter().any(|y| y.is_finite()))
                     .collect();
                 if series.is_empty() {

@@ -69,7 +69,16 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
-    let pad = ((hi - lo) * 0.05).max(1e-9);
+    // A series that does not move (the transitions a horizon-1 round keeps: 100 000 every
+    // round) gets an axis of ±5 % of its value, not one of a few ulps whose ticks all read alike.
+    let scale = lo.abs().max(hi.abs());
+    let pad = if hi - lo > 1e-6 * scale {
+        (hi - lo) * 0.05
+    } else if scale > 0.0 {
+        scale * 0.05
+    } else {
+        1.0
+    };
     (lo - pad, hi + pad)
 }
 
@@ -90,6 +99,37 @@ pub fn tick(v: f64) -> String {
 fn trim(v: f64) -> String {
     let s = format!("{v:.2}");
     s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+/// [`tick`] on an axis from `lo` to `hi`: with as many more decimals as ticks a tenth of the
+/// axis apart need to read apart (0.021, 0.023 on an axis from 0.02 to 0.03, where [`tick`]
+/// writes 0.02 for both).
+pub fn tick_on_axis(v: f64, lo: f64, hi: f64) -> String {
+    let a = v.abs();
+    let (unit, suffix) = if a >= 1e6 {
+        (1e6, "M")
+    } else if a >= 1e4 {
+        (1e3, "k")
+    } else {
+        (1.0, "")
+    };
+    let step = (hi - lo).abs() / 10.0 / unit;
+    let needed = if step > 0.0 && step < 1.0 {
+        (-step.log10()).ceil() as usize
+    } else {
+        0
+    };
+    // tick's own decimals: none from 10 to 10 000, two elsewhere (below 10, and in k or M)
+    let own = if unit == 1.0 && a >= 10.0 { 0 } else { 2 };
+    if needed <= own {
+        return tick(v);
+    }
+    let s = format!("{:.*}", needed.min(9), v / unit);
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "0" || s == "-0" {
+        return "0".into();
+    }
+    format!("{s}{suffix}")
 }
 
 /// A reference line, e.g. SAC's asymptote.
@@ -142,7 +182,7 @@ pub fn learning_curves_png(
         .label_style(("sans-serif", 16))
         .axis_desc_style(("sans-serif", 18))
         .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick_on_axis(*v, y0, y1))
         .light_line_style(WHITE.mix(0.0))
         .bold_line_style(BLACK.mix(0.08))
         .draw()
@@ -270,7 +310,7 @@ pub fn lines_png(
         .label_style(("sans-serif", 16))
         .axis_desc_style(("sans-serif", 18))
         .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick_on_axis(*v, y0, y1))
         .light_line_style(WHITE.mix(0.0))
         .bold_line_style(BLACK.mix(0.08))
         .draw()
@@ -305,6 +345,30 @@ pub fn lines_png(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ticks_read_apart_on_a_narrow_axis() {
+        // the holdout MSEs of model-stage2-holdout.png: tick wrote 0.02 or 0.03 for every one
+        let labels: Vec<String> = [0.020, 0.022, 0.024, 0.026, 0.028, 0.030]
+            .iter()
+            .map(|&v| tick_on_axis(v, 0.019, 0.031))
+            .collect();
+        assert_eq!(labels, ["0.02", "0.022", "0.024", "0.026", "0.028", "0.03"]);
+        assert_eq!(tick_on_axis(100_200.0, 99_500.0, 100_500.0), "100.2k");
+        // where tick's decimals suffice it is tick
+        assert_eq!(tick_on_axis(2_500.0, 0.0, 3_500.0), "2500");
+        assert_eq!(tick_on_axis(0.25, 0.0, 1.0), "0.25");
+        assert_eq!(tick_on_axis(-0.0001, -0.01, 0.01), "0");
+    }
+
+    #[test]
+    fn a_constant_series_gets_an_axis_around_its_value() {
+        let (lo, hi) = bounds([100_000.0; 12].into_iter());
+        assert!((lo - 95_000.0).abs() < 1e-6 && (hi - 105_000.0).abs() < 1e-6);
+        assert_eq!(bounds([0.0, 0.0].into_iter()), (-1.0, 1.0));
+        let (lo, hi) = bounds([1.0, 3.0].into_iter());
+        assert!((lo - 0.9).abs() < 1e-12 && (hi - 3.1).abs() < 1e-12);
+    }
 
     #[test]
     fn ticks() {
