@@ -97,6 +97,8 @@ fn experiment_plot_and_table() {
         png_size(&exp.join("mbpo/seed0/model-episode-ends.png")),
         (1000, 640)
     );
+    // and the study's: every variant's mean over its seeds
+    assert_eq!(png_size(&exp.join("episode-ends.png")), (1000, 640));
 }
 
 #[test]

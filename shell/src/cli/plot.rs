@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 use dembpo::report::ReportError;
-use dembpo::report::csv_table::Table;
 use dembpo::report::curves::{curves, markdown_table};
-use dembpo::report::plot::{Reference, learning_curves_png, lines_png};
+use dembpo::report::model_figures::{run_figures, study_episode_ends};
+use dembpo::report::plot::{Reference, learning_curves_png};
 use dembpo::report::published::{PublishedCurve, published_table};
 use dembpo::report::runs::{Until, collect, cut_at};
 use dembpo::report::stats::statistics_table;
@@ -76,79 +76,6 @@ fn finite_return(s: &str) -> Result<f64, String> {
     }
 }
 
-/// Groups of `model.csv` columns drawn together, with their file name and axis label.
-const MODEL_FIGURES: [(&str, &str, &[&str]); 8] = [
-    ("model-lambda.png", "λ(t)", &["model/lambda"]),
-    (
-        "model-w2.png",
-        "W2² (standardised units)",
-        &[
-            "model/bias_w2_before",
-            "model/bias_w2_after",
-            "model/shift_w2_before",
-            "model/shift_w2_after",
-        ],
-    ),
-    (
-        "model-rollouts.png",
-        "fraction",
-        &[
-            "rollout/backward_fraction",
-            "rollout/pool_backward_fraction",
-        ],
-    ),
-    (
-        "model-kept.png",
-        "imagined transitions kept",
-        &["rollout/kept"],
-    ),
-    (
-        "model-split.png",
-        "steps per start state",
-        &[
-            "rollout/split_forward_mean",
-            "rollout/split_backward_mean",
-            "rollout/forward_mean_length",
-            "rollout/backward_mean_length",
-        ],
-    ),
-    (
-        "model-growth.png",
-        "open-loop error growth per step",
-        &["model/forward_growth", "model/backward_growth"],
-    ),
-    (
-        "model-open-loop-error.png",
-        "open-loop error (standardised RMS)",
-        &[
-            "model/forward_error_1",
-            "model/forward_error_h",
-            "model/backward_error_1",
-            "model/backward_error_h",
-        ],
-    ),
-    (
-        "model-stage2-holdout.png",
-        "elite holdout MSE (standardised)",
-        &[
-            "model/holdout_mse",
-            "model/stage2_holdout_mse_before",
-            "model/stage2_holdout_mse",
-        ],
-    ),
-];
-
-/// Figures of one `model.csv` column as a share of another, in percent: (file, axis label,
-/// series name, numerator, denominator).
-const SHARE_FIGURES: [(&str, &str, &str, &str, &str); 1] = [(
-    // what the adaptive split's terminal rule is about (docs/rollout.md §1, step 5)
-    "model-episode-ends.png",
-    "episode ends, % of the transitions kept",
-    "rollout/terminal ÷ rollout/kept",
-    "rollout/terminal",
-    "rollout/kept",
-)];
-
 pub fn run(args: PlotArgs) -> anyhow::Result<()> {
     let mut groups = collect(&args.dirs)?;
     if let Some(until) = args.until {
@@ -189,49 +116,13 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
 
     for (label, runs) in &groups {
         for run in runs {
-            let model_csv = run.dir.join("model.csv");
-            if !model_csv.is_file() {
-                continue;
-            }
-            let t = Table::read(&model_csv)?;
-            let Some(x) = t.column("step") else { continue };
-            let shares = SHARE_FIGURES
-                .iter()
-                .map(|&(file, y_label, name, num, den)| {
-                    let share = t.column(num).zip(t.column(den)).map(|(n, d)| {
-                        let pct = n.iter().zip(&d).map(|(n, d)| 100.0 * n / d).collect();
-                        (name.to_string(), pct)
-                    });
-                    (file, y_label, share.into_iter().collect::<Vec<_>>())
-                });
-            let columns = MODEL_FIGURES.iter().map(|&(file, y_label, cols)| {
-                let series = cols
-                    .iter()
-                    .filter_map(|c| t.column(c).map(|v| (c.to_string(), v)))
-                    .collect::<Vec<_>>();
-                (file, y_label, series)
-            });
-            for (file, y_label, series) in columns.chain(shares) {
-                // A column the variant never fills (e.g. the split of a forward rollout).
-                let series: Vec<(String, Vec<f64>)> = series
-                    .into_iter()
-                    .filter(|(_, v)| v.iter().any(|y| y.is_finite()))
-                    .collect();
-                if series.is_empty() {
-                    continue;
-                }
-                let path = run.dir.join(file);
-                let picture = lines_png(
-                    &path,
-                    &format!("{label}: {y_label}"),
-                    "environment steps",
-                    y_label,
-                    &x,
-                    &series,
-                );
+            for (path, picture) in run_figures(&run.dir, label)? {
                 drawn(&path, picture)?;
             }
         }
+    }
+    if let Some((path, picture)) = study_episode_ends(&out, &groups)? {
+        drawn(&path, picture)?;
     }
     Ok(())
 }

@@ -282,18 +282,23 @@ pub fn learning_curves_png(
     root.present().map_err(plot_err)
 }
 
-/// Several named series against a common x (one line each).
+/// Several named series of (x, y) points, one line each; points with a non-finite y are left
+/// out.
 pub fn lines_png(
     path: &Path,
     title: &str,
     x_label: &str,
     y_label: &str,
-    x: &[f64],
-    series: &[(String, Vec<f64>)],
+    series: &[(String, Vec<(f64, f64)>)],
 ) -> Result<(), ReportError> {
     ensure_font()?;
-    let (x0, x1) = bounds(x.iter().copied());
-    let (y0, y1) = bounds(series.iter().flat_map(|(_, ys)| ys.iter().copied()));
+    let finite = || {
+        series
+            .iter()
+            .flat_map(|(_, points)| points.iter().filter(|(_, y)| y.is_finite()))
+    };
+    let (x0, x1) = bounds(finite().map(|&(x, _)| x));
+    let (y0, y1) = bounds(finite().map(|&(_, y)| y));
     let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err)?;
     let mut chart = ChartBuilder::on(&root)
@@ -315,12 +320,11 @@ pub fn lines_png(
         .bold_line_style(BLACK.mix(0.08))
         .draw()
         .map_err(plot_err)?;
-    for (i, (name, ys)) in series.iter().enumerate() {
+    for (i, (name, points)) in series.iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
-        let points: Vec<(f64, f64)> = x
+        let points: Vec<(f64, f64)> = points
             .iter()
             .copied()
-            .zip(ys.iter().copied())
             .filter(|(_, y)| y.is_finite())
             .collect();
         chart
