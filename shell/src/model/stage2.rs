@@ -398,13 +398,15 @@ fn descend(
     let mut best_params = model.params().clone();
     let (mut best_step, mut since, mut steps) = (0, 0, 0);
     let mut guard = Guard::Quiet;
+    // the element-wise passes over every parameter on the ensemble's threads (same bits)
+    let gemm = std::sync::Arc::clone(model.ensemble().mlp().gemm());
     while steps < cfg.max_steps {
-        model.ensemble_mut().params_mut().zero_grad();
+        model.ensemble_mut().params_mut().zero_grad_on(&*gemm);
         let loss = obj.train_step(model)?;
         if !loss.is_finite() {
             return Err(Stage2Error::NotFinite { step: steps });
         }
-        adam.step(model.ensemble_mut().params_mut())?;
+        adam.step_on_ignoring_norm(model.ensemble_mut().params_mut(), &*gemm)?;
         steps += 1;
 
         let (b, s, mse) = obj.holdout(model)?;
