@@ -144,7 +144,9 @@ impl ReversePolicy {
                 &mut self.y[k * a..(k + 1) * a],
             );
         }
-        self.mlp.params_mut().zero_grad();
+        // the element-wise passes on the network's threads, as its products (same bits)
+        let gemm = Arc::clone(self.mlp.gemm());
+        self.mlp.params_mut().zero_grad_on(&*gemm);
         let raw = self.mlp.forward_with_workspace(&self.x, &mut self.ws)?;
         self.head
             .forward_into(self.mlp.params(), raw, &mut self.mean, &mut self.logvar)?;
@@ -166,7 +168,7 @@ impl ReversePolicy {
         )?;
         self.mlp
             .backward_with_workspace(&self.grad_raw, &mut self.ws, Backward::PARAMS)?;
-        self.adam.step(self.mlp.params_mut())?;
+        self.adam.step_on_ignoring_norm(self.mlp.params_mut(), &*gemm)?;
         Ok(nll / a as f64)
     }
 
