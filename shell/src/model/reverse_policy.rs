@@ -168,7 +168,8 @@ impl ReversePolicy {
         )?;
         self.mlp
             .backward_with_workspace(&self.grad_raw, &mut self.ws, Backward::PARAMS)?;
-        self.adam.step_on_ignoring_norm(self.mlp.params_mut(), &*gemm)?;
+        self.adam
+            .step_on_ignoring_norm(self.mlp.params_mut(), &*gemm)?;
         Ok(nll / a as f64)
     }
 

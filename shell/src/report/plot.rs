@@ -320,7 +320,7 @@ pub fn lines_png(
         .bold_line_style(BLACK.mix(0.08))
         .draw()
         .map_err(plot_err)?;
-    for (i, (name, points)) in series.iter().enumerate() {
+    for (i, (_, points)) in series.iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
         let points: Vec<(f64, f64)> = points
             .iter()
@@ -330,7 +330,7 @@ pub fn lines_png(
         chart
             .draw_series(LineSeries::new(points, color.stroke_width(2)))
             .map_err(plot_err)?
-            .label(name.clone())
+            .label(legend_label(series, i))
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
             });
@@ -346,9 +346,45 @@ pub fn lines_png(
     root.present().map_err(plot_err)
 }
 
+/// Series `i`'s legend entry, saying which earlier series it lies on when their points are the
+/// same (its line is then drawn over that one's and hides it: forward's and backward's growth at
+/// horizon 1, both 1).
+fn legend_label(series: &[(String, Vec<(f64, f64)>)], i: usize) -> String {
+    let (name, points) = &series[i];
+    let same = |other: &Vec<(f64, f64)>| {
+        let finite = |p: &Vec<(f64, f64)>| -> Vec<(u64, u64)> {
+            p.iter()
+                .filter(|(_, y)| y.is_finite())
+                .map(|(x, y)| (x.to_bits(), y.to_bits()))
+                .collect()
+        };
+        finite(other) == finite(points)
+    };
+    match series[..i].iter().find(|(_, other)| same(other)) {
+        Some((first, _)) => format!("{name} (= {first})"),
+        None => name.clone(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_series_hidden_under_an_earlier_one_says_so() {
+        let s = |name: &str, ys: &[f64]| {
+            let points = ys.iter().enumerate().map(|(i, &y)| (i as f64, y)).collect();
+            (name.to_string(), points)
+        };
+        let series = [
+            s("forward", &[1.0, 1.0]),
+            s("backward", &[1.0, 1.0]),
+            s("other", &[1.0, 2.0]),
+        ];
+        assert_eq!(legend_label(&series, 0), "forward");
+        assert_eq!(legend_label(&series, 1), "backward (= forward)");
+        assert_eq!(legend_label(&series, 2), "other");
+    }
 
     #[test]
     fn ticks_read_apart_on_a_narrow_axis() {
