@@ -181,7 +181,7 @@ impl PathState {
         // backward model never makes a terminal transition, and near a fall the forward
         // members disagree most, so the split would otherwise drop the episode ends MBPO's
         // pool holds and leave the critic to bootstrap past them (docs/rollout.md §1, step 5).
-        let terminal = matches!(outcomes[0], Some(o) if o.verdict == Verdict::Terminal);
+        let terminal = forward_ends(outcomes);
         if terminal && k[0] == 0 && k[1] > 0 {
             k = [1, k[1] - 1];
         }
@@ -250,10 +250,9 @@ impl PathState {
             // NOTE: as in adaptive-split, a forward step into a terminal state within ε is
             // never traded for a backward one (docs/design.md §1.5): it is kept, its direction
             // closes, and the backward prediction of this step is dropped.
-            let forward_ends = cand[0].is_some()
-                && matches!(outcomes[0], Some(o) if o.verdict == Verdict::Terminal);
+            let forward_kept = cand[0].is_some() && forward_ends(&outcomes);
             let winner = match cand {
-                _ if forward_ends => Some(0),
+                _ if forward_kept => Some(0),
                 [Some(f), Some(b)] => {
                     if f < b || (f == b && coin(rng)) {
                         Some(0)
@@ -279,6 +278,12 @@ impl PathState {
         }
         fates
     }
+}
+
+/// Whether this step's forward prediction ends the episode: the step adaptive-split and
+/// adaptive-error never trade for a backward one.
+fn forward_ends(outcomes: &[Option<StepOutcome>; 2]) -> bool {
+    matches!(outcomes[0], Some(o) if o.verdict == Verdict::Terminal)
 }
 
 /// The adaptive-length draw: `k1 ~ U{1..=max(H−1, 1)}`, `k2 = max(H − k1, 1)`; returns the
