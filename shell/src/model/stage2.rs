@@ -35,7 +35,7 @@ use thiserror::Error;
 
 use super::dataset::Transitions;
 use super::dynamics::{DynamicsError, DynamicsModel};
-use crate::nn::ensemble::EnsembleWorkspace;
+use crate::nn::ensemble::{EnsemblePredictWorkspace, EnsembleWorkspace};
 use crate::nn::{Adam, AdamConfig, NnError};
 
 mod dembpo;
@@ -292,16 +292,13 @@ pub fn stage2_update<R: Rng>(
     let mut bootstrap =
         |n: usize| -> Vec<usize> { (0..e * n).map(|_| rng.random_range(0..n)).collect() };
     let (boot_r, boot_s) = (bootstrap(real_train.n), bootstrap(shift_train.n));
-    let ws = model
-        .ensemble()
-        .workspace(cfg.batch.max(real_hold.n).max(shift_hold.n));
+    let ws = model.ensemble().workspace(cfg.batch);
+    let hold = Holdout::new(model, &real_hold, &shift_hold);
     let stage1 = Stage1::of(model, real_hold_all, stage1_mse);
     let mut objective = Dembpo {
         lambda,
         bias: cfg.bias,
         n_elites: model.config().elites.min(e),
-        hold_all_r: (0..real_hold.n).collect(),
-        hold_all_s: (0..shift_hold.n).collect(),
         idx_r: vec![0usize; e * cfg.batch],
         idx_s: vec![0usize; e * cfg.batch],
         real_train,
@@ -311,6 +308,7 @@ pub fn stage2_update<R: Rng>(
         boot_r,
         boot_s,
         ws,
+        hold,
         scratch: Scratch::default(),
         hold_mse: HoldoutMse::default(),
         rng,
@@ -368,11 +366,10 @@ struct Dembpo<'r, R> {
     shift_hold: Rows,
     boot_r: Vec<usize>,
     boot_s: Vec<usize>,
-    hold_all_r: Vec<usize>,
-    hold_all_s: Vec<usize>,
     idx_r: Vec<usize>,
     idx_s: Vec<usize>,
     ws: EnsembleWorkspace<f32>,
+    hold: Holdout,
     scratch: Scratch,
     hold_mse: HoldoutMse,
     rng: &'r mut R,
@@ -540,12 +537,43 @@ struct Scratch {
     x: Vec<f32>,
     ref_mean: Vec<f32>,
     ref_logvar: Vec<f32>,
+    term: TermScratch,
+}
+
+/// Buffers of one term's value and gradients.
+#[derive(Default)]
+struct TermScratch {
     sa: Vec<f32>,
     sb: Vec<f32>,
     grad_mean: Vec<f32>,
     grad_logvar: Vec<f32>,
     /// The disagreement term's per-pair buffers: two scratch rows and both sides' gradients.
     pair: [Vec<f32>; 6],
+}
+
+/// The per-step holdout rows' inputs, standardised and repeated for every member (the same
+/// every step, so built once), and the buffers of their prediction.
+struct Holdout {
+    x_real: Vec<f32>,
+    x_shift: Vec<f32>,
+    mean: Vec<f32>,
+    logvar: Vec<f32>,
+    ws: EnsemblePredictWorkspace<f32>,
+}
+
+impl Holdout {
+    fn new(model: &DynamicsModel, real: &Rows, shift: &Rows) -> Self {
+        let e = model.config().members;
+        let repeat = |x: &[f32]| -> Vec<f32> { (0..e).flat_map(|_| x.iter().copied()).collect() };
+        let n = e * real.n.max(shift.n) * model.targets();
+        Self {
+            x_real: repeat(&real.x),
+            x_shift: repeat(&shift.x),
+            mean: vec![0.0; n],
+            logvar: vec![0.0; n],
+            ws: model.ensemble().predict_workspace(real.n.max(shift.n)),
+        }
+    }
 }
 
 fn gather(src: &[f32], idx: &[usize], w: usize) -> Vec<f32> {

@@ -4,27 +4,18 @@
 
 use rand::Rng;
 
-use super::{BiasEstimate, Dembpo, Objective, Rows, Scratch, Stage2Error};
+use super::{BiasEstimate, Dembpo, Objective, Rows, Scratch, Stage2Error, TermScratch};
 use crate::model::dynamics::DynamicsModel;
 use crate::nn::ensemble::EnsembleWorkspace;
 use crate::nn::loss::{DiagGaussians, DiagGaussiansGrad, w2_squared_with_grad};
 
-/// Whether every member sees the same rows (holdout evaluation) or its own (training batches
-/// drawn from each member's bootstrap resample).
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Pick {
-    Shared,
-    PerMember,
-}
-
 impl Rows {
-    /// The rows `idx` for every member ([`Pick::Shared`]), or member `m`'s own rows
-    /// `idx[m·b..(m + 1)·b]` ([`Pick::PerMember`], `idx.len() = e·b`).
+    /// Member `m`'s own rows `idx[m·b..(m + 1)·b]` for every member (`idx.len() = e·b`): the
+    /// inputs, and the reference Gaussians of those rows.
     #[allow(clippy::too_many_arguments)]
     fn take(
         &self,
         idx: &[usize],
-        pick: Pick,
         e: usize,
         d_in: usize,
         d: usize,
@@ -35,16 +26,9 @@ impl Rows {
         x.clear();
         mean.clear();
         logvar.clear();
-        let b = match pick {
-            Pick::Shared => idx.len(),
-            Pick::PerMember => idx.len() / e,
-        };
+        let b = idx.len() / e;
         for m in 0..e {
-            let own = match pick {
-                Pick::Shared => idx,
-                Pick::PerMember => &idx[m * b..(m + 1) * b],
-            };
-            for &i in own {
+            for &i in &idx[m * b..(m + 1) * b] {
                 x.extend_from_slice(&self.x[i * d_in..(i + 1) * d_in]);
                 let r = (m * self.n + i) * d..(m * self.n + i + 1) * d;
                 mean.extend_from_slice(&self.ref_mean[r.clone()]);
@@ -75,11 +59,9 @@ impl<R: Rng> Objective for Dembpo<'_, R> {
                 model,
                 rows,
                 idx,
-                Pick::PerMember,
                 Term::Bias,
                 bias,
                 lambda,
-                true,
                 ws,
                 scratch,
             )?;
@@ -90,11 +72,9 @@ impl<R: Rng> Objective for Dembpo<'_, R> {
                 model,
                 rows,
                 idx,
-                Pick::PerMember,
                 Term::Shift,
                 bias,
                 1.0 - lambda,
-                true,
                 ws,
                 scratch,
             )?;
@@ -104,40 +84,53 @@ impl<R: Rng> Objective for Dembpo<'_, R> {
 
     fn holdout(&mut self, model: &mut DynamicsModel) -> Result<(f64, f64, f64), Stage2Error> {
         let e = model.config().members;
-        let (ws, scratch) = (&mut self.ws, &mut self.scratch);
-        let b = evaluate(
-            model,
-            &self.real_hold,
-            &self.hold_all_r,
-            Pick::Shared,
-            Term::Bias,
-            self.bias,
-            1.0,
-            false,
-            ws,
-            scratch,
-        )?;
+        let b = self.holdout_term(model, Term::Bias)?;
         // The bias pass predicted every member on the real holdout rows: their MSE comes free.
-        let mse = self
-            .hold_mse
-            .best_k(ws.mean(), &self.real_hold.ref_mean, e, self.n_elites);
-        let s = evaluate(
-            model,
-            &self.shift_hold,
-            &self.hold_all_s,
-            Pick::Shared,
-            Term::Shift,
-            self.bias,
-            1.0,
-            false,
-            ws,
-            scratch,
-        )?;
+        let n = e * self.real_hold.n * model.targets();
+        let mse = self.hold_mse.best_k(
+            &self.hold.mean[..n],
+            &self.real_hold.ref_mean,
+            e,
+            self.n_elites,
+        );
+        let s = self.holdout_term(model, Term::Shift)?;
         Ok((b, s, mse))
     }
 
     fn objective(&self, bias: f64, shift: f64) -> f64 {
         self.lambda * bias + (1.0 - self.lambda) * shift
+    }
+}
+
+impl<R> Dembpo<'_, R> {
+    /// The term on its per-step holdout rows, every member on all of them, through the
+    /// ensemble's inference path: no intermediates kept for a backward pass, and the same bits
+    /// as the training forward pass (every product is the same chain over k, whatever the rows
+    /// per call; SiLU and the head are the same functions).
+    fn holdout_term(&mut self, model: &DynamicsModel, term: Term) -> Result<f64, Stage2Error> {
+        let (e, d) = (model.config().members, model.targets());
+        let h = &mut self.hold;
+        let (rows, x) = match term {
+            Term::Bias => (&self.real_hold, &h.x_real),
+            Term::Shift => (&self.shift_hold, &h.x_shift),
+        };
+        let n = e * rows.n * d;
+        let (mean, logvar) = (&mut h.mean[..n], &mut h.logvar[..n]);
+        model
+            .ensemble()
+            .predict_with_workspace(x, &mut h.ws, mean, logvar)?;
+        Ok(term_value(
+            Gaussians { mean, logvar },
+            Gaussians {
+                mean: &rows.ref_mean,
+                logvar: &rows.ref_logvar,
+            },
+            (term, self.bias),
+            (e, rows.n, d),
+            1.0,
+            false,
+            &mut self.scratch.term,
+        ))
     }
 }
 
@@ -154,70 +147,93 @@ fn zeroed(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
     v
 }
 
-/// `scale ·` (mean over members of) the term on the rows `idx` of `rows`; with `grad`, backward
-/// into the ensemble's parameter gradients (accumulating).
+/// `scale ·` (mean over members of) the term on each member's rows `idx` of `rows`, and its
+/// backward pass into the ensemble's parameter gradients (accumulating).
 #[allow(clippy::too_many_arguments)]
 fn evaluate(
     model: &mut DynamicsModel,
     rows: &Rows,
     idx: &[usize],
-    pick: Pick,
     term: Term,
     bias: BiasEstimate,
     scale: f64,
-    grad: bool,
     ws: &mut EnsembleWorkspace<f32>,
     s: &mut Scratch,
 ) -> Result<f64, Stage2Error> {
     let (e, d_in, d) = (model.config().members, model.inputs(), model.targets());
-    let b = match pick {
-        Pick::Shared => idx.len(),
-        Pick::PerMember => idx.len() / e,
-    };
-    rows.take(
-        idx,
-        pick,
-        e,
-        d_in,
-        d,
-        &mut s.x,
-        &mut s.ref_mean,
-        &mut s.ref_logvar,
-    );
+    let b = idx.len() / e;
+    rows.take(idx, e, d_in, d, &mut s.x, &mut s.ref_mean, &mut s.ref_logvar);
     model.ensemble().forward_with_workspace(&s.x, ws)?;
-    let n = ws.mean().len();
-    let (gm, gl) = (zeroed(&mut s.grad_mean, n), zeroed(&mut s.grad_logvar, n));
-    let value = if term == Term::Bias && bias == BiasEstimate::Disagreement {
-        disagreement(ws.mean(), ws.logvar(), e, b, d, scale, gm, gl, &mut s.pair)
-    } else {
-        // Bias ("data"): the reference is N(y, σ̂²); shift: M1's Gaussian. Mean over E·B rows =
-        // mean over members of each member's mean over its rows.
-        w2_squared_with_grad(
-            DiagGaussians {
-                mean: ws.mean(),
-                logvar: ws.logvar(),
-            },
-            DiagGaussians {
-                mean: &s.ref_mean,
-                logvar: &s.ref_logvar,
-            },
-            d,
-            scale,
-            zeroed(&mut s.sa, n),
-            zeroed(&mut s.sb, n),
-            grad.then_some(DiagGaussiansGrad {
-                mean: gm,
-                logvar: gl,
-            }),
-            None,
-        )
-    };
-    if grad {
-        model
-            .ensemble_mut()
-            .backward_with_workspace(&s.grad_mean, &s.grad_logvar, ws)?;
-    }
+    let value = term_value(
+        Gaussians {
+            mean: ws.mean(),
+            logvar: ws.logvar(),
+        },
+        Gaussians {
+            mean: &s.ref_mean,
+            logvar: &s.ref_logvar,
+        },
+        (term, bias),
+        (e, b, d),
+        scale,
+        true,
+        &mut s.term,
+    );
+    model
+        .ensemble_mut()
+        .backward_with_workspace(&s.term.grad_mean, &s.term.grad_logvar, ws)?;
     Ok(value)
+}
+
+/// Means and log-variances `[E][B][D]`.
+struct Gaussians<'a> {
+    mean: &'a [f32],
+    logvar: &'a [f32],
+}
+
+/// `scale ·` (mean over members of) the term on predictions `m2` against the reference `r`;
+/// with `grad`, ∂/∂mean and ∂/∂logvar of it land in `s.grad_mean` and `s.grad_logvar`.
+fn term_value(
+    m2: Gaussians<'_>,
+    r: Gaussians<'_>,
+    (term, bias): (Term, BiasEstimate),
+    (e, b, d): (usize, usize, usize),
+    scale: f64,
+    grad: bool,
+    s: &mut TermScratch,
+) -> f64 {
+    let n = m2.mean.len();
+    if term == Term::Bias && bias == BiasEstimate::Disagreement {
+        let (gm, gl) = (zeroed(&mut s.grad_mean, n), zeroed(&mut s.grad_logvar, n));
+        return disagreement(m2.mean, m2.logvar, e, b, d, scale, gm, gl, &mut s.pair);
+    }
+    // Bias ("data"): the reference is N(y, σ̂²); shift: M1's Gaussian. Mean over E·B rows =
+    // mean over members of each member's mean over its rows.
+    let grads = if grad {
+        let (gm, gl) = (zeroed(&mut s.grad_mean, n), zeroed(&mut s.grad_logvar, n));
+        Some(DiagGaussiansGrad {
+            mean: gm,
+            logvar: gl,
+        })
+    } else {
+        None
+    };
+    w2_squared_with_grad(
+        DiagGaussians {
+            mean: m2.mean,
+            logvar: m2.logvar,
+        },
+        DiagGaussians {
+            mean: r.mean,
+            logvar: r.logvar,
+        },
+        d,
+        scale,
+        zeroed(&mut s.sa, n),
+        zeroed(&mut s.sb, n),
+        grads,
+        None,
+    )
 }
 
 /// USB-PO's disagreement bias: `scale ·` mean over members i of the mean over j ≠ i of
