@@ -8,7 +8,7 @@
 //!   `log(1 − tanh(u)²) = 2 (ln 2 − u − softplus(−2u))` ([`tanh_log_det`]; the form used by
 //!   OpenAI Spinning Up's SAC, `sac/core.py`), which is exact and needs no `+1e-6` fudge.
 
-use crate::activation::softplus;
+use crate::activation::{sigmoid, softplus};
 
 /// Lower clamp of the actor's log-std: softlearning's `SCALE_DIAG_MIN_MAX = (-20, 2)`
 /// (Haarnoja et al., rail-berkeley/softlearning, `softlearning/policies/gaussian_policy.py`).
@@ -35,10 +35,23 @@ pub const HALF_LN_2PI: f32 = 0.918_938_5;
 ///
 /// The result is > `min` and ≤ `max + softplus(min − max)` (the second softplus can lift it
 /// above `max` by at most that, e.g. 2.8e-5 for the ensemble's initial bounds 0.5 / −10).
-#[inline]
+#[inline(always)]
 pub fn soft_bound_logvar(raw: f32, max: f32, min: f32) -> f32 {
     let lv = max - softplus(max - raw);
     min + softplus(lv - min)
+}
+
+/// The partial derivatives `(∂/∂raw, ∂/∂max, ∂/∂min)` of [`soft_bound_logvar`] (softplus' =
+/// σ), for training: with `a = max − raw`, `lv = max − softplus(a)`, they are
+/// `(σ(lv − min)·σ(a), σ(lv − min)·(1 − σ(a)), 1 − σ(lv − min))`. Branch-free and always
+/// inlined, so that slice loops over it vectorise.
+#[inline(always)]
+pub fn soft_bound_logvar_grad(raw: f32, max: f32, min: f32) -> (f32, f32, f32) {
+    let a = max - raw;
+    let upper = max - softplus(a);
+    let s_a = sigmoid(a);
+    let s_b = sigmoid(upper - min);
+    (s_b * s_a, s_b * (1.0 - s_a), 1.0 - s_b)
 }
 
 /// [`soft_bound_logvar`] element-wise; all slices are zipped (the shortest length wins).

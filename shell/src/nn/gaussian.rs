@@ -180,19 +180,19 @@ impl GaussianHead {
                     .zip(raw_mean)
                     .for_each(|(m, &r)| *m = r.tanh()),
             }
-            // one slice loop per row, over branch-free math: it vectorises
-            match bounds {
-                MemberBounds::PerDim { max, min } => {
-                    for (((l, &r), &hi), &lo) in l_row.iter_mut().zip(raw_lv).zip(max).zip(min) {
-                        *l = T::soft_bound_logvar(r, hi, lo);
-                    }
-                }
-                MemberBounds::Same { max, min } => {
-                    for (l, &r) in l_row.iter_mut().zip(raw_lv) {
-                        *l = T::soft_bound_logvar(r, max, min);
-                    }
-                }
+            l_row.copy_from_slice(raw_lv);
+        }
+        // the bound over whole blocks of rows at once (a row's few values do not fill a vector)
+        let rows = logvar.len() / self.dim.max(1);
+        let Some(rep) = RepeatedBounds::new(bounds, self.dim, rows) else {
+            for l_row in logvar.chunks_exact_mut(self.dim) {
+                bound_row(l_row, bounds);
             }
+            return;
+        };
+        for block in logvar.chunks_mut(rep.len) {
+            let n = block.len();
+            T::soft_bound_logvar_slice(block, &rep.hi[..n], &rep.lo[..n]);
         }
     }
 
@@ -278,6 +278,92 @@ impl GaussianHead {
     ) {
         let (dim, d2) = (self.dim, 2 * self.dim);
         let bounds = self.member_bounds(values, member);
+        let rows = grad_mean.len() / dim.max(1);
+        let Some(rep) = RepeatedBounds::new(bounds, dim, rows) else {
+            return self.backward_member_by_rows(
+                bounds,
+                raw,
+                grad_mean,
+                grad_logvar,
+                draw,
+                bound_grads,
+            );
+        };
+        // the bound's derivatives over whole blocks of rows at once, then each row's chain rule
+        // and the bound gradients' sums row after row (the order of the per-row pass)
+        let mut lv = [T::ZERO; BLOCK];
+        let (mut d_raw, mut d_max, mut d_min) =
+            ([T::ZERO; BLOCK], [T::ZERO; BLOCK], [T::ZERO; BLOCK]);
+        let block_rows = rep.len / dim;
+        for first in (0..rows).step_by(block_rows) {
+            let nr = block_rows.min(rows - first);
+            let n = nr * dim;
+            for r in 0..nr {
+                let row = (first + r) * d2;
+                lv[r * dim..(r + 1) * dim].copy_from_slice(&raw[row + dim..row + d2]);
+            }
+            T::soft_bound_logvar_grad_slice(
+                &lv[..n],
+                &rep.hi[..n],
+                &rep.lo[..n],
+                &mut d_raw[..n],
+                &mut d_max[..n],
+                &mut d_min[..n],
+            );
+            for r in 0..nr {
+                let row = first + r;
+                let raw_mean = &raw[row * d2..row * d2 + dim];
+                let (gm_row, gl_row) = (
+                    &grad_mean[row * dim..(row + 1) * dim],
+                    &grad_logvar[row * dim..(row + 1) * dim],
+                );
+                let (draw_mean, draw_lv) = draw[row * d2..(row + 1) * d2].split_at_mut(dim);
+                self.mean_backward(raw_mean, gm_row, draw_mean);
+                let k = r * dim..(r + 1) * dim;
+                let (dr, dx, dn) = (&d_raw[k.clone()], &d_max[k.clone()], &d_min[k]);
+                match (bounds, bound_grads.as_mut()) {
+                    (MemberBounds::PerDim { .. }, Some((gmax, gmin))) => {
+                        for j in 0..dim {
+                            let g = gl_row[j];
+                            draw_lv[j] = g * dr[j];
+                            gmax[j] += g * dx[j];
+                            gmin[j] += g * dn[j];
+                        }
+                    }
+                    _ => {
+                        for j in 0..dim {
+                            draw_lv[j] = gl_row[j] * dr[j];
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// ∂L/∂(raw mean) of one row from ∂L/∂mean.
+    fn mean_backward<T: Scalar>(&self, raw_mean: &[T], grad_mean: &[T], draw_mean: &mut [T]) {
+        match self.squash {
+            MeanSquash::Identity => draw_mean.copy_from_slice(grad_mean),
+            MeanSquash::Tanh => {
+                for ((dm, &r), &g) in draw_mean.iter_mut().zip(raw_mean).zip(grad_mean) {
+                    let t = r.tanh();
+                    *dm = g * (T::ONE - t * t);
+                }
+            }
+        }
+    }
+
+    /// [`GaussianHead::backward_member`] row by row, for rows longer than a block.
+    fn backward_member_by_rows<T: Scalar>(
+        &self,
+        bounds: MemberBounds<'_, T>,
+        raw: &[T],
+        grad_mean: &[T],
+        grad_logvar: &[T],
+        draw: &mut [T],
+        mut bound_grads: Option<(&mut [T], &mut [T])>,
+    ) {
+        let (dim, d2) = (self.dim, 2 * self.dim);
         for (((raw_row, draw_row), gm_row), gl_row) in raw
             .chunks_exact(d2)
             .zip(draw.chunks_exact_mut(d2))
@@ -286,43 +372,17 @@ impl GaussianHead {
         {
             let (raw_mean, raw_lv) = raw_row.split_at(dim);
             let (draw_mean, draw_lv) = draw_row.split_at_mut(dim);
-            match self.squash {
-                MeanSquash::Identity => draw_mean.copy_from_slice(gm_row),
-                MeanSquash::Tanh => {
-                    for ((dm, &r), &g) in draw_mean.iter_mut().zip(raw_mean).zip(gm_row) {
-                        let t = r.tanh();
-                        *dm = g * (T::ONE - t * t);
-                    }
-                }
-            }
-            match (bounds, bound_grads.as_mut()) {
-                (MemberBounds::PerDim { max, min }, Some((gmax, gmin))) => {
-                    let grads = gmax.iter_mut().zip(gmin.iter_mut());
-                    let bounds = max.iter().zip(min);
-                    for ((((dl, &r), &g), (&hi, &lo)), (gx, gn)) in draw_lv
-                        .iter_mut()
-                        .zip(raw_lv)
-                        .zip(gl_row)
-                        .zip(bounds)
-                        .zip(grads)
-                    {
-                        let (d_raw, d_max, d_min) = bound_logvar_grad(r, hi, lo);
-                        *dl = g * d_raw;
-                        *gx += g * d_max;
-                        *gn += g * d_min;
-                    }
-                }
-                (MemberBounds::PerDim { max, min }, None) => {
-                    for ((((dl, &r), &g), &hi), &lo) in
-                        draw_lv.iter_mut().zip(raw_lv).zip(gl_row).zip(max).zip(min)
-                    {
-                        *dl = g * bound_logvar_grad(r, hi, lo).0;
-                    }
-                }
-                (MemberBounds::Same { max, min }, _) => {
-                    for ((dl, &r), &g) in draw_lv.iter_mut().zip(raw_lv).zip(gl_row) {
-                        *dl = g * bound_logvar_grad(r, max, min).0;
-                    }
+            self.mean_backward(raw_mean, gm_row, draw_mean);
+            for j in 0..dim {
+                let (hi, lo) = bounds.at(j);
+                let (d_raw, d_max, d_min) = T::soft_bound_logvar_grad(raw_lv[j], hi, lo);
+                let g = gl_row[j];
+                draw_lv[j] = g * d_raw;
+                if let (MemberBounds::PerDim { .. }, Some((gmax, gmin))) =
+                    (bounds, bound_grads.as_mut())
+                {
+                    gmax[j] += g * d_max;
+                    gmin[j] += g * d_min;
                 }
             }
         }
@@ -343,22 +403,67 @@ impl GaussianHead {
     }
 }
 
-/// `(∂logvar/∂raw, ∂logvar/∂max, ∂logvar/∂min)` of the core's `soft_bound_logvar`
-/// (`lv₁ = max − softplus(max − raw)`, `logvar = min + softplus(lv₁ − min)`); softplus' = σ.
-#[inline]
-fn bound_logvar_grad<T: Scalar>(raw: T, max: T, min: T) -> (T, T, T) {
-    let a = max - raw;
-    let upper = max - a.softplus();
-    let s_a = a.sigmoid();
-    let s_b = (upper - min).sigmoid();
-    (s_b * s_a, s_b * (T::ONE - s_a), T::ONE - s_b)
-}
-
 /// One member's log-variance bounds: a value per dimension (learnable) or one pair for all.
 #[derive(Clone, Copy)]
 enum MemberBounds<'v, T> {
     PerDim { max: &'v [T], min: &'v [T] },
     Same { max: T, min: T },
+}
+
+impl<T: Scalar> MemberBounds<'_, T> {
+    /// `(max, min)` of dimension `j`.
+    fn at(self, j: usize) -> (T, T) {
+        match self {
+            Self::PerDim { max, min } => (max[j], min[j]),
+            Self::Same { max, min } => (max, min),
+        }
+    }
+}
+
+/// The soft bound of one row of log-variances, in place.
+fn bound_row<T: Scalar>(l_row: &mut [T], bounds: MemberBounds<'_, T>) {
+    for (j, l) in l_row.iter_mut().enumerate() {
+        let (hi, lo) = bounds.at(j);
+        *l = T::soft_bound_logvar(*l, hi, lo);
+    }
+}
+
+/// Elements in a block of the head's vectorised bound passes (whole rows).
+const BLOCK: usize = 1024;
+
+/// A member's bounds repeated row after row over a block of log-variances `[rows][D]`, so that
+/// the bound runs as one slice kernel over many rows (a row's D values, 5 for the pendulum and
+/// 12 for Hopper, do not fill a vector).
+struct RepeatedBounds<T> {
+    hi: [T; BLOCK],
+    lo: [T; BLOCK],
+    /// Elements of a full block: whole rows, a multiple of 16 rows where 16 fit.
+    len: usize,
+}
+
+impl<T: Scalar> RepeatedBounds<T> {
+    /// The bounds over as many of `rows` rows of `dim` values as a block holds; `None` when a
+    /// row does not fit in one.
+    fn new(bounds: MemberBounds<'_, T>, dim: usize, rows: usize) -> Option<Self> {
+        if dim == 0 || dim > BLOCK {
+            return None;
+        }
+        let per_block = if 16 * dim <= BLOCK {
+            16 * (BLOCK / (16 * dim))
+        } else {
+            BLOCK / dim
+        };
+        let len = per_block.min(rows.max(1)) * dim;
+        let mut rep = Self {
+            hi: [T::ZERO; BLOCK],
+            lo: [T::ZERO; BLOCK],
+            len,
+        };
+        for k in 0..len {
+            (rep.hi[k], rep.lo[k]) = bounds.at(k % dim);
+        }
+        Some(rep)
+    }
 }
 
 #[cfg(test)]

@@ -97,6 +97,29 @@ pub trait Scalar:
     /// The soft-bounded log-variance `min + softplus(max − softplus(max − raw) − min)`, the
     /// core's definition.
     fn soft_bound_logvar(raw: Self, max: Self, min: Self) -> Self;
+    /// `(∂/∂raw, ∂/∂max, ∂/∂min)` of [`Scalar::soft_bound_logvar`], the core's definition.
+    fn soft_bound_logvar_grad(raw: Self, max: Self, min: Self) -> (Self, Self, Self);
+    /// [`Scalar::soft_bound_logvar`] in place over zipped slices (a vectorised kernel for
+    /// `f32`).
+    fn soft_bound_logvar_slice(values: &mut [Self], max: &[Self], min: &[Self]) {
+        for ((v, &hi), &lo) in values.iter_mut().zip(max).zip(min) {
+            *v = Self::soft_bound_logvar(*v, hi, lo);
+        }
+    }
+    /// [`Scalar::soft_bound_logvar_grad`] over zipped slices (a vectorised kernel for `f32`).
+    fn soft_bound_logvar_grad_slice(
+        raw: &[Self],
+        max: &[Self],
+        min: &[Self],
+        d_raw: &mut [Self],
+        d_max: &mut [Self],
+        d_min: &mut [Self],
+    ) {
+        let n = raw.len().min(max.len()).min(min.len());
+        for i in 0..n {
+            (d_raw[i], d_max[i], d_min[i]) = Self::soft_bound_logvar_grad(raw[i], max[i], min[i]);
+        }
+    }
     /// One row of a reparameterised tanh-Gaussian sample: writes `tanh(mean + e^{log_std}·eps)`
     /// into `action` and returns the log-probability, the core's definition (`log_std` already
     /// clamped).
@@ -197,6 +220,23 @@ impl Scalar for f32 {
         core_gauss::soft_bound_logvar(raw, max, min)
     }
     #[inline]
+    fn soft_bound_logvar_grad(raw: Self, max: Self, min: Self) -> (Self, Self, Self) {
+        core_gauss::soft_bound_logvar_grad(raw, max, min)
+    }
+    fn soft_bound_logvar_slice(values: &mut [Self], max: &[Self], min: &[Self]) {
+        super::backend::vmath::soft_bound_logvar_in_place_f32(values, max, min);
+    }
+    fn soft_bound_logvar_grad_slice(
+        raw: &[Self],
+        max: &[Self],
+        min: &[Self],
+        d_raw: &mut [Self],
+        d_max: &mut [Self],
+        d_min: &mut [Self],
+    ) {
+        super::backend::vmath::soft_bound_logvar_grad_f32(raw, max, min, d_raw, d_max, d_min);
+    }
+    #[inline]
     fn tanh_gaussian_sample_row(
         mean: &[Self],
         log_std: &[Self],
@@ -249,6 +289,13 @@ impl Scalar for f64 {
         let upper = max - Scalar::softplus(max - raw);
         min + Scalar::softplus(upper - min)
     }
+    #[inline]
+    fn soft_bound_logvar_grad(raw: Self, max: Self, min: Self) -> (Self, Self, Self) {
+        let a = max - raw;
+        let upper = max - Scalar::softplus(a);
+        let (s_a, s_b) = (a.sigmoid(), (upper - min).sigmoid());
+        (s_b * s_a, s_b * (1.0 - s_a), 1.0 - s_b)
+    }
     fn tanh_gaussian_sample_row(
         mean: &[Self],
         log_std: &[Self],
@@ -295,6 +342,11 @@ mod tests {
                 f64::soft_bound_logvar(f64::from(xf), 0.5, -10.0),
                 "soft_bound_logvar",
             );
+            let g32 = f32::soft_bound_logvar_grad(xf, 0.5, -10.0);
+            let g64 = f64::soft_bound_logvar_grad(f64::from(xf), 0.5, -10.0);
+            close(g32.0, g64.0, "∂bound/∂raw");
+            close(g32.1, g64.1, "∂bound/∂max");
+            close(g32.2, g64.2, "∂bound/∂min");
         }
         let (m, ls, e) = ([0.3f32, -1.2], [-0.5f32, 0.7], [0.9f32, -0.4]);
         let mut a32 = [0.0f32; 2];

@@ -1,10 +1,12 @@
 //! Vectorisable slice kernels for the core's element-wise functions.
 //!
 //! The per-value math is the core's (`dembpo_core::activation::sigmoid`: a branch-free clamped
-//! `exp`, so training and deployment compute identical SiLU values); these kernels only arrange
-//! it into slice loops that the compiler turns into AVX-512/AVX2 code, selected at run time.
+//! `exp`, so training and deployment compute identical SiLU values; the soft log-variance bound
+//! and its derivatives); these kernels only arrange it into slice loops that the compiler turns
+//! into AVX-512/AVX2 code, selected at run time.
 
 use dembpo_core::activation::sigmoid;
+use dembpo_core::gaussian::{soft_bound_logvar, soft_bound_logvar_grad};
 
 macro_rules! dispatch {
     ($name:ident, $body:ident, ($($arg:ident: $ty:ty),*)) => {
@@ -55,12 +57,52 @@ fn silu_backward_body(grad: &mut [f32], outputs: &[f32], aux: &[f32]) {
     }
 }
 
+#[inline(always)]
+fn soft_bound_body(values: &mut [f32], max: &[f32], min: &[f32]) {
+    for ((v, &hi), &lo) in values.iter_mut().zip(max).zip(min) {
+        *v = soft_bound_logvar(*v, hi, lo);
+    }
+}
+
+#[inline(always)]
+fn soft_bound_grad_body(
+    raw: &[f32],
+    max: &[f32],
+    min: &[f32],
+    d_raw: &mut [f32],
+    d_max: &mut [f32],
+    d_min: &mut [f32],
+) {
+    let n = raw.len().min(max.len()).min(min.len());
+    let (d_raw, d_max, d_min) = (&mut d_raw[..n], &mut d_max[..n], &mut d_min[..n]);
+    for i in 0..n {
+        (d_raw[i], d_max[i], d_min[i]) = soft_bound_logvar_grad(raw[i], max[i], min[i]);
+    }
+}
+
 dispatch!(silu_train_in_place_f32, silu_train_body, (values: &mut [f32], aux: &mut [f32]));
 dispatch!(silu_in_place_f32, silu_body, (values: &mut [f32]));
 dispatch!(
     silu_backward_in_place_f32,
     silu_backward_body,
     (grad: &mut [f32], outputs: &[f32], aux: &[f32])
+);
+dispatch!(
+    soft_bound_logvar_in_place_f32,
+    soft_bound_body,
+    (values: &mut [f32], max: &[f32], min: &[f32])
+);
+dispatch!(
+    soft_bound_logvar_grad_f32,
+    soft_bound_grad_body,
+    (
+        raw: &[f32],
+        max: &[f32],
+        min: &[f32],
+        d_raw: &mut [f32],
+        d_max: &mut [f32],
+        d_min: &mut [f32]
+    )
 );
 
 #[cfg(test)]
@@ -97,5 +139,32 @@ mod tests {
             }
         }
         assert!(worst_rel < 1e-6, "worst relative error {worst_rel:e}");
+    }
+
+    /// The vectorised bound and its derivatives give the core's scalar values bit for bit
+    /// (over lengths that leave every kind of remainder).
+    #[test]
+    fn soft_bound_kernels_equal_the_core_bit_for_bit() {
+        for n in [0, 1, 5, 15, 16, 17, 240, 1001] {
+            let raw: Vec<f32> = (0..n)
+                .map(|i| ((i as f32) * 0.37).sin() * 14.0 - 3.0)
+                .collect();
+            let max: Vec<f32> = (0..n).map(|i| 0.5 - 0.01 * (i % 7) as f32).collect();
+            let min: Vec<f32> = (0..n).map(|i| -10.0 + 0.02 * (i % 5) as f32).collect();
+            let mut v = raw.clone();
+            soft_bound_logvar_in_place_f32(&mut v, &max, &min);
+            let (mut a, mut b, mut c) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            soft_bound_logvar_grad_f32(&raw, &max, &min, &mut a, &mut b, &mut c);
+            for i in 0..n {
+                let want = soft_bound_logvar(raw[i], max[i], min[i]);
+                assert_eq!(v[i].to_bits(), want.to_bits(), "bound at {i} of {n}");
+                let (g0, g1, g2) = soft_bound_logvar_grad(raw[i], max[i], min[i]);
+                assert_eq!(
+                    [a[i], b[i], c[i]].map(f32::to_bits),
+                    [g0, g1, g2].map(f32::to_bits),
+                    "derivatives at {i} of {n}"
+                );
+            }
+        }
     }
 }
