@@ -144,7 +144,10 @@ fn main() {
     println!(
         "kernel {}, {threads} thread(s); load average {}",
         kind.name(),
-        load.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
+        load.split_whitespace()
+            .take(3)
+            .collect::<Vec<_>>()
+            .join(" ")
     );
     let (gemm_s, gemm_rate) = member_gemm_seconds(&*gemm);
     println!(
@@ -163,8 +166,7 @@ fn main() {
             max_epochs: Some(2),
             ..base.clone()
         };
-        let mut m = DynamicsModel::new(cfg, dims.0, dims.1, Arc::clone(&gemm), 11)
-            .expect("model");
+        let mut m = DynamicsModel::new(cfg, dims.0, dims.1, Arc::clone(&gemm), 11).expect("model");
         m.train(&first.view()).expect("stage 1");
         let m1 = m.clone();
         m.train(&second.view()).expect("stage 1");

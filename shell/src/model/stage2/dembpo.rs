@@ -55,16 +55,7 @@ impl<R: Rng> Objective for Dembpo<'_, R> {
         let mut loss = 0.0;
         if lambda > 0.0 {
             let (rows, idx) = (&self.real_train, &self.idx_r);
-            loss += evaluate(
-                model,
-                rows,
-                idx,
-                Term::Bias,
-                bias,
-                lambda,
-                ws,
-                scratch,
-            )?;
+            loss += evaluate(model, rows, idx, Term::Bias, bias, lambda, ws, scratch)?;
         }
         if lambda < 1.0 {
             let (rows, idx) = (&self.shift_train, &self.idx_s);
@@ -162,7 +153,15 @@ fn evaluate(
 ) -> Result<f64, Stage2Error> {
     let (e, d_in, d) = (model.config().members, model.inputs(), model.targets());
     let b = idx.len() / e;
-    rows.take(idx, e, d_in, d, &mut s.x, &mut s.ref_mean, &mut s.ref_logvar);
+    rows.take(
+        idx,
+        e,
+        d_in,
+        d,
+        &mut s.x,
+        &mut s.ref_mean,
+        &mut s.ref_logvar,
+    );
     model.ensemble().forward_with_workspace(&s.x, ws)?;
     let value = term_value(
         Gaussians {
