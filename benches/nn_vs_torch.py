@@ -13,7 +13,8 @@ per round (15 with --skip-cargo; each the mean of enough iterations to last ≥ 
 warm-up); ours are criterion's medians, read from $CARGO_TARGET_DIR/criterion (default target/).
 FLOP counts are the GEMMs' (2 per multiply-add): a training step is forward + parameter
 gradients + input gradients of all layers but the first. The load average before and after is
-printed, since the machine is shared.
+printed, since the machine is shared, and before every round the latency between CPUs 0 and 1
+(benches/core_to_core.rs), since 2-thread times move with how far apart the host puts them.
 """
 
 import argparse
@@ -24,7 +25,7 @@ import time
 import torch
 import torch.nn.functional as F
 
-from rounds import bench_executable, criterion_median, median_seconds, run_criterion
+from rounds import bench_executable, core_to_core, criterion_median, median_seconds, run_criterion
 
 THREADS = 2
 SA, TARGETS, BATCH, MEMBERS, ROLLOUT = 14, 12, 256, 7, 100_000
@@ -177,6 +178,8 @@ def main():
     built["sgemm_256_portable"] = built["sgemm_256"]
     pairs = {name: [] for name in WORKLOADS}
     for r in range(rounds):
+        if not args.skip_cargo:
+            print(f"round {r + 1}/{rounds}: {core_to_core()}", flush=True)
         for name in WORKLOADS:
             # one thread, in thread CPU time: what a loaded machine does not distort
             one = name.endswith("_1t")

@@ -47,6 +47,14 @@ def run_criterion(exe, group, name, seconds=3):
     return criterion_median(group, name)
 
 
+def core_to_core():
+    """The one-way latency between CPUs 0 and 1 right now, as `benches/core_to_core.rs` prints
+    it: the host's placement of the two CPUs, which every 2-thread figure moves with."""
+    exe = bench_executable("core_to_core")
+    out = subprocess.run([exe], cwd=ROOT, check=True, stdout=subprocess.PIPE, text=True).stdout
+    return out.strip()
+
+
 def median_seconds(fn, clock, samples, min_sample, warmup):
     """Median over SAMPLES of the mean time per call of FN on CLOCK (wall or thread CPU time),
     each sample lasting at least MIN_SAMPLE seconds, after WARMUP calls."""

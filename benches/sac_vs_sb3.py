@@ -17,7 +17,8 @@ rounds' ratios, with their range, so that a host whose speed drifts between minu
 sides of a ratio alike. One SB3 update samples its batch from the buffer; ours gets a fixed batch (sampling
 256 rows is ~10 us of the loop, outside the update). dembpo: criterion's median, read from
 $CARGO_TARGET_DIR/criterion (default target/). The load average before and after is printed,
-since the machine is shared.
+since the machine is shared, and before every round the latency between CPUs 0 and 1
+(benches/core_to_core.rs), since 2-thread times move with how far apart the host puts them.
 """
 
 import argparse
@@ -25,7 +26,7 @@ import os
 import statistics
 import time
 
-from rounds import bench_executable, criterion_median, median_seconds, run_criterion
+from rounds import bench_executable, core_to_core, criterion_median, median_seconds, run_criterion
 
 THREADS = 2
 SB3_REFERENCE_MS = 8.7  # docs/design.md §3
@@ -86,6 +87,8 @@ def main():
     rounds = 1 if a.skip_cargo else a.rounds
     per = {name: [] for name, *_ in kinds}
     for r in range(rounds):
+        if not a.skip_cargo:
+            print(f"round {r + 1}/{rounds}: {core_to_core()}", flush=True)
         for name, bench, threads, clock in kinds:
             ours = run_ours(exe, bench)
             theirs = sb3.seconds(threads, clock, samples=5 if rounds > 1 else 15)

@@ -1,0 +1,91 @@
+//! How far apart the machine's first two CPUs are right now: the one-way latency of a cache line
+//! handed back and forth between two threads pinned to CPUs 0 and 1.
+//!
+//! On the project's KVM guest this moves between ≈ 25–40 ns and ≈ 165–195 ns from minute to
+//! minute (AMD EPYC, 2026-12-24), as the host places the two virtual CPUs near each other or
+//! far apart, and every 2-thread figure moves with it: one SAC update at Hopper dims takes
+//! ≈ 2.9 ms in the near placement and ≈ 4.2 ms in the far one, SB3's ≈ 7.7 and ≈ 10.2 ms, while
+//! 1-thread figures stay put. The side-by-side scripts print this before every round, so that a
+//! round's ratio can be read against the placement it ran in.
+//!
+//! `cargo bench --bench core_to_core` prints `core-to-core one-way latency: N ns (CPUs 0 and 1)`
+//! (the median of 7 runs of 20 000 round trips), or says why it could not measure.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::Instant;
+
+const ROUND_TRIPS: u32 = 20_000;
+const RUNS: usize = 7;
+
+/// Pins the calling thread to `cpu`; false when the OS refuses (fewer CPUs, a cpuset).
+fn pin(cpu: usize) -> bool {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+    }
+}
+
+/// Seconds per round trip of one run, or `None` when a thread cannot be pinned.
+fn one_run() -> Option<f64> {
+    let flag = Arc::new(AtomicU32::new(0));
+    let other = {
+        let flag = Arc::clone(&flag);
+        std::thread::spawn(move || {
+            if !pin(1) {
+                flag.store(u32::MAX, Ordering::Release);
+                return false;
+            }
+            for _ in 0..ROUND_TRIPS {
+                loop {
+                    match flag.load(Ordering::Acquire) {
+                        1 => break,
+                        u32::MAX => return false,
+                        _ => std::hint::spin_loop(),
+                    }
+                }
+                flag.store(0, Ordering::Release);
+            }
+            true
+        })
+    };
+    if !pin(0) {
+        flag.store(u32::MAX, Ordering::Release);
+        let _ = other.join();
+        return None;
+    }
+    let start = Instant::now();
+    for _ in 0..ROUND_TRIPS {
+        flag.store(1, Ordering::Release);
+        loop {
+            match flag.load(Ordering::Acquire) {
+                0 => break,
+                u32::MAX => {
+                    let _ = other.join();
+                    return None;
+                }
+                _ => std::hint::spin_loop(),
+            }
+        }
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    other.join().ok()?.then_some(seconds / f64::from(ROUND_TRIPS))
+}
+
+fn main() {
+    let mut trips: Vec<f64> = Vec::with_capacity(RUNS);
+    for _ in 0..RUNS {
+        match one_run() {
+            Some(t) => trips.push(t),
+            None => {
+                println!("core-to-core one-way latency: not measured (cannot pin threads to CPUs 0 and 1)");
+                return;
+            }
+        }
+    }
+    trips.sort_by(f64::total_cmp);
+    let one_way_ns = trips[RUNS / 2] / 2.0 * 1e9;
+    println!("core-to-core one-way latency: {one_way_ns:.0} ns (CPUs 0 and 1)");
+}
