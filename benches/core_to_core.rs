@@ -1,22 +1,29 @@
 //! How far apart the machine's first two CPUs are right now: the one-way latency of a cache line
 //! handed back and forth between two threads pinned to CPUs 0 and 1.
 //!
-//! On the project's KVM guest this moves between ≈ 25–40 ns and ≈ 165–195 ns from minute to
+//! On the project's KVM guest this moves between ≈ 25–46 ns and ≈ 165–199 ns from minute to
 //! minute (AMD EPYC, 2026-12-24), as the host places the two virtual CPUs near each other or
-//! far apart, and every 2-thread figure moves with it: one SAC update at Hopper dims takes
-//! ≈ 2.9 ms in the near placement and ≈ 4.2 ms in the far one, SB3's ≈ 7.7 and ≈ 10.2 ms, while
-//! 1-thread figures stay put. The side-by-side scripts print this before every round, so that a
-//! round's ratio can be read against the placement it ran in.
+//! far apart. What it costs depends on how much data the two threads share: Adam's update of
+//! 210 696 weights that both cores have just read took 139 µs in a near placement and 760 µs in
+//! a far one (51 µs when only the updating cores had read them). It is not the whole story of
+//! the host's moods: 2-thread SAC updates also switch between ≈ 2.9 and ≈ 4.2 ms (SB3's between
+//! ≈ 7.7 and ≈ 10.2 ms, in the same rounds) while this latency stays near (benches/RESULTS.md,
+//! 2026-12-24). The side-by-side scripts print it before every round beside the round's times.
 //!
 //! `cargo bench --bench core_to_core` prints `core-to-core one-way latency: N ns (CPUs 0 and 1)`
-//! (the median of 7 runs of 20 000 round trips), or says why it could not measure.
+//! (the median of 5 runs of 50 000 round trips, each timed from when both threads are pinned),
+//! or says why it could not measure.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Instant;
 
-const ROUND_TRIPS: u32 = 20_000;
-const RUNS: usize = 7;
+const ROUND_TRIPS: u32 = 50_000;
+// The waits are bare loads, without `spin_loop()`: a PAUSE on each turn adds tens of ns to
+// every hand-off and hides the difference between the placements.
+const RUNS: usize = 5;
+/// What the other thread writes once it runs pinned.
+const READY: u32 = 2;
 
 /// Pins the calling thread to `cpu`; false when the OS refuses (fewer CPUs, a cpuset).
 fn pin(cpu: usize) -> bool {
@@ -38,12 +45,13 @@ fn one_run() -> Option<f64> {
                 flag.store(u32::MAX, Ordering::Release);
                 return false;
             }
+            flag.store(READY, Ordering::Release);
             for _ in 0..ROUND_TRIPS {
                 loop {
                     match flag.load(Ordering::Acquire) {
                         1 => break,
                         u32::MAX => return false,
-                        _ => std::hint::spin_loop(),
+                        _ => {}
                     }
                 }
                 flag.store(0, Ordering::Release);
@@ -56,6 +64,17 @@ fn one_run() -> Option<f64> {
         let _ = other.join();
         return None;
     }
+    // the clock starts once the other thread runs pinned (its start-up takes ~1 ms)
+    loop {
+        match flag.load(Ordering::Acquire) {
+            READY => break,
+            u32::MAX => {
+                let _ = other.join();
+                return None;
+            }
+            _ => std::thread::yield_now(),
+        }
+    }
     let start = Instant::now();
     for _ in 0..ROUND_TRIPS {
         flag.store(1, Ordering::Release);
@@ -66,7 +85,7 @@ fn one_run() -> Option<f64> {
                     let _ = other.join();
                     return None;
                 }
-                _ => std::hint::spin_loop(),
+                _ => {}
             }
         }
     }

@@ -14,7 +14,8 @@ warm-up); ours are criterion's medians, read from $CARGO_TARGET_DIR/criterion (d
 FLOP counts are the GEMMs' (2 per multiply-add): a training step is forward + parameter
 gradients + input gradients of all layers but the first. The load average before and after is
 printed, since the machine is shared, and before every round the latency between CPUs 0 and 1
-(benches/core_to_core.rs), since 2-thread times move with how far apart the host puts them.
+(benches/core_to_core.rs: how far apart the host has put them, one of the things 2-thread
+times on a virtual machine move with).
 """
 
 import argparse

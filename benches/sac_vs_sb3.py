@@ -18,7 +18,8 @@ sides of a ratio alike. One SB3 update samples its batch from the buffer; ours g
 256 rows is ~10 us of the loop, outside the update). dembpo: criterion's median, read from
 $CARGO_TARGET_DIR/criterion (default target/). The load average before and after is printed,
 since the machine is shared, and before every round the latency between CPUs 0 and 1
-(benches/core_to_core.rs), since 2-thread times move with how far apart the host puts them.
+(benches/core_to_core.rs: how far apart the host has put them, one of the things 2-thread
+times on a virtual machine move with).
 """
 
 import argparse
