@@ -90,7 +90,10 @@ fn one_run() -> Option<f64> {
         }
     }
     let seconds = start.elapsed().as_secs_f64();
-    other.join().ok()?.then_some(seconds / f64::from(ROUND_TRIPS))
+    other
+        .join()
+        .ok()?
+        .then_some(seconds / f64::from(ROUND_TRIPS))
 }
 
 fn main() {
@@ -99,7 +102,9 @@ fn main() {
         match one_run() {
             Some(t) => trips.push(t),
             None => {
-                println!("core-to-core one-way latency: not measured (cannot pin threads to CPUs 0 and 1)");
+                println!(
+                    "core-to-core one-way latency: not measured (cannot pin threads to CPUs 0 and 1)"
+                );
                 return;
             }
         }

@@ -49,7 +49,7 @@ def run_criterion(exe, group, name, seconds=3):
 
 def core_to_core():
     """The one-way latency between CPUs 0 and 1 right now, as `benches/core_to_core.rs` prints
-    it: the host's placement of the two CPUs, which every 2-thread figure moves with."""
+    it: how far apart the host has put the two CPUs."""
     exe = bench_executable("core_to_core")
     out = subprocess.run([exe], cwd=ROOT, check=True, stdout=subprocess.PIPE, text=True).stdout
     return out.strip()
