@@ -477,8 +477,12 @@ mod tests {
             .collect()
     }
 
-    fn check(head: GaussianHead, mut params: Params<f64>) {
-        let (e, b, d) = (head.members(), 4, head.dim());
+    fn check(head: GaussianHead, params: Params<f64>) {
+        check_rows(head, params, 4);
+    }
+
+    fn check_rows(head: GaussianHead, mut params: Params<f64>, b: usize) {
+        let (e, d) = (head.members(), head.dim());
         let raw = raw_batch(e * b * 2 * d);
         let cm: Vec<f64> = (0..e * b * d).map(|i| (i as f64 * 0.3).cos()).collect();
         let cl: Vec<f64> = (0..e * b * d).map(|i| (i as f64 * 0.9).sin()).collect();
@@ -520,6 +524,35 @@ mod tests {
             GaussianHead::fixed(1, 3, MeanSquash::Tanh, -10.0, 1.0),
             Params::new(1),
         );
+    }
+
+    /// Rows wider than a block of the vectorised passes take the row-by-row path.
+    #[test]
+    fn rows_wider_than_a_block_have_the_same_gradients() {
+        let mut params = Params::<f64>::new(1);
+        let head =
+            GaussianHead::learnable(&mut params, BLOCK + 3, MeanSquash::Identity, 0.5, -10.0);
+        for (i, v) in params.values_mut().iter_mut().enumerate() {
+            *v += (i as f64 * 0.37).sin();
+        }
+        check_rows(head, params, 1);
+        check_rows(
+            GaussianHead::fixed(1, BLOCK + 1, MeanSquash::Tanh, -10.0, 1.0),
+            Params::new(1),
+            1,
+        );
+    }
+
+    /// Batches of more rows than a block fill, and a last block that is part full.
+    #[test]
+    fn batches_over_several_blocks_have_the_same_gradients() {
+        let mut params = Params::<f64>::new(2);
+        let head = GaussianHead::learnable(&mut params, 5, MeanSquash::Identity, 0.5, -10.0);
+        for (i, v) in params.values_mut().iter_mut().enumerate() {
+            *v += (i as f64 * 0.37).sin();
+        }
+        // 16 · ⌊1024 / 80⌋ = 192 rows of 5 per block: 2 full blocks and 17 rows
+        check_rows(head, params, 2 * 192 + 17);
     }
 
     #[test]
