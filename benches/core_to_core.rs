@@ -19,8 +19,6 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Instant;
 
 const ROUND_TRIPS: u32 = 50_000;
-// The waits are bare loads, without `spin_loop()`: a PAUSE on each turn adds tens of ns to
-// every hand-off and hides the difference between the placements.
 const RUNS: usize = 5;
 /// What the other thread writes once it runs pinned.
 const READY: u32 = 2;
@@ -35,7 +33,9 @@ fn pin(cpu: usize) -> bool {
     }
 }
 
-/// Seconds per round trip of one run, or `None` when a thread cannot be pinned.
+/// Seconds per round trip of one run, or `None` when a thread cannot be pinned. The waits are
+/// bare loads, without `spin_loop()`: a PAUSE on each turn adds tens of ns to every hand-off and
+/// hides the difference between the placements.
 fn one_run() -> Option<f64> {
     let flag = Arc::new(AtomicU32::new(0));
     let other = {

@@ -54,8 +54,10 @@ pub fn soft_bound_logvar_grad(raw: f32, max: f32, min: f32) -> (f32, f32, f32) {
     (s_b * s_a, s_b * (1.0 - s_a), 1.0 - s_b)
 }
 
-/// [`soft_bound_logvar`] element-wise; all slices are zipped (the shortest length wins).
-#[inline]
+/// [`soft_bound_logvar`] element-wise; all slices are zipped (the shortest length wins). Always
+/// inlined, so that the shell's runtime-dispatched kernel (`shell/src/nn/backend/vmath.rs`)
+/// vectorises it.
+#[inline(always)]
 pub fn soft_bound_logvar_into(raw: &[f32], max: &[f32], min: &[f32], out: &mut [f32]) {
     for (((o, &r), &hi), &lo) in out.iter_mut().zip(raw).zip(max).zip(min) {
         *o = soft_bound_logvar(r, hi, lo);

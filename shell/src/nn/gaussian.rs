@@ -168,11 +168,8 @@ impl GaussianHead {
             "head member shapes"
         );
         let bounds = self.member_bounds(params.values(), member);
-        for (raw_row, (m_row, l_row)) in raw.chunks_exact(d2).zip(
-            mean.chunks_exact_mut(self.dim)
-                .zip(logvar.chunks_exact_mut(self.dim)),
-        ) {
-            let (raw_mean, raw_lv) = raw_row.split_at(self.dim);
+        for (raw_row, m_row) in raw.chunks_exact(d2).zip(mean.chunks_exact_mut(self.dim)) {
+            let raw_mean = &raw_row[..self.dim];
             match self.squash {
                 MeanSquash::Identity => m_row.copy_from_slice(raw_mean),
                 MeanSquash::Tanh => m_row
@@ -180,19 +177,20 @@ impl GaussianHead {
                     .zip(raw_mean)
                     .for_each(|(m, &r)| *m = r.tanh()),
             }
-            l_row.copy_from_slice(raw_lv);
         }
         // the bound over whole blocks of rows at once (a row's few values do not fill a vector)
         let rows = logvar.len() / self.dim.max(1);
         let Some(rep) = RepeatedBounds::new(bounds, self.dim, rows) else {
-            for l_row in logvar.chunks_exact_mut(self.dim) {
-                bound_row(l_row, bounds);
+            for (raw_row, l_row) in raw.chunks_exact(d2).zip(logvar.chunks_exact_mut(self.dim)) {
+                bound_row(&raw_row[self.dim..], l_row, bounds);
             }
             return;
         };
-        for block in logvar.chunks_mut(rep.len) {
-            let n = block.len();
-            T::soft_bound_logvar_slice(block, &rep.hi[..n], &rep.lo[..n]);
+        let mut lv = [T::ZERO; BLOCK];
+        for (b, out) in logvar.chunks_mut(rep.len).enumerate() {
+            let n = out.len();
+            gather_raw_logvars(raw, self.dim, b * rep.len / self.dim, &mut lv[..n]);
+            T::soft_bound_logvar_into_slice(&lv[..n], &rep.hi[..n], &rep.lo[..n], out);
         }
     }
 
@@ -298,10 +296,7 @@ impl GaussianHead {
         for first in (0..rows).step_by(block_rows) {
             let nr = block_rows.min(rows - first);
             let n = nr * dim;
-            for r in 0..nr {
-                let row = (first + r) * d2;
-                lv[r * dim..(r + 1) * dim].copy_from_slice(&raw[row + dim..row + d2]);
-            }
+            gather_raw_logvars(raw, dim, first, &mut lv[..n]);
             T::soft_bound_logvar_grad_slice(
                 &lv[..n],
                 &rep.hi[..n],
@@ -420,11 +415,20 @@ impl<T: Scalar> MemberBounds<'_, T> {
     }
 }
 
-/// The soft bound of one row of log-variances, in place.
-fn bound_row<T: Scalar>(l_row: &mut [T], bounds: MemberBounds<'_, T>) {
-    for (j, l) in l_row.iter_mut().enumerate() {
+/// The soft bound of one row of raw log-variances into `l_row`.
+fn bound_row<T: Scalar>(raw_lv: &[T], l_row: &mut [T], bounds: MemberBounds<'_, T>) {
+    for (j, (l, &r)) in l_row.iter_mut().zip(raw_lv).enumerate() {
         let (hi, lo) = bounds.at(j);
-        *l = T::soft_bound_logvar(*l, hi, lo);
+        *l = T::soft_bound_logvar(r, hi, lo);
+    }
+}
+
+/// The raw log-variances (each row's last `dim` of `2·dim` values) of the rows from `first`
+/// on, packed row after row into `dst` (whole rows).
+fn gather_raw_logvars<T: Scalar>(raw: &[T], dim: usize, first: usize, dst: &mut [T]) {
+    for (r, d) in dst.chunks_exact_mut(dim).enumerate() {
+        let row = (first + r) * 2 * dim;
+        d.copy_from_slice(&raw[row + dim..row + 2 * dim]);
     }
 }
 

@@ -99,11 +99,11 @@ pub trait Scalar:
     fn soft_bound_logvar(raw: Self, max: Self, min: Self) -> Self;
     /// `(∂/∂raw, ∂/∂max, ∂/∂min)` of [`Scalar::soft_bound_logvar`], the core's definition.
     fn soft_bound_logvar_grad(raw: Self, max: Self, min: Self) -> (Self, Self, Self);
-    /// [`Scalar::soft_bound_logvar`] in place over zipped slices (a vectorised kernel for
-    /// `f32`).
-    fn soft_bound_logvar_slice(values: &mut [Self], max: &[Self], min: &[Self]) {
-        for ((v, &hi), &lo) in values.iter_mut().zip(max).zip(min) {
-            *v = Self::soft_bound_logvar(*v, hi, lo);
+    /// [`Scalar::soft_bound_logvar`] over zipped slices into `out` (for `f32`, the core's
+    /// `soft_bound_logvar_into` compiled for the CPU's vector width).
+    fn soft_bound_logvar_into_slice(raw: &[Self], max: &[Self], min: &[Self], out: &mut [Self]) {
+        for (((o, &r), &hi), &lo) in out.iter_mut().zip(raw).zip(max).zip(min) {
+            *o = Self::soft_bound_logvar(r, hi, lo);
         }
     }
     /// [`Scalar::soft_bound_logvar_grad`] over zipped slices (a vectorised kernel for `f32`).
@@ -223,8 +223,8 @@ impl Scalar for f32 {
     fn soft_bound_logvar_grad(raw: Self, max: Self, min: Self) -> (Self, Self, Self) {
         core_gauss::soft_bound_logvar_grad(raw, max, min)
     }
-    fn soft_bound_logvar_slice(values: &mut [Self], max: &[Self], min: &[Self]) {
-        super::backend::vmath::soft_bound_logvar_in_place_f32(values, max, min);
+    fn soft_bound_logvar_into_slice(raw: &[Self], max: &[Self], min: &[Self], out: &mut [Self]) {
+        super::backend::vmath::soft_bound_logvar_f32(raw, max, min, out);
     }
     fn soft_bound_logvar_grad_slice(
         raw: &[Self],

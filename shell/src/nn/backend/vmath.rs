@@ -6,7 +6,7 @@
 //! into AVX-512/AVX2 code, selected at run time.
 
 use dembpo_core::activation::sigmoid;
-use dembpo_core::gaussian::{soft_bound_logvar, soft_bound_logvar_grad};
+use dembpo_core::gaussian::{soft_bound_logvar_grad, soft_bound_logvar_into};
 
 macro_rules! dispatch {
     ($name:ident, $body:ident, ($($arg:ident: $ty:ty),*)) => {
@@ -58,10 +58,8 @@ fn silu_backward_body(grad: &mut [f32], outputs: &[f32], aux: &[f32]) {
 }
 
 #[inline(always)]
-fn soft_bound_body(values: &mut [f32], max: &[f32], min: &[f32]) {
-    for ((v, &hi), &lo) in values.iter_mut().zip(max).zip(min) {
-        *v = soft_bound_logvar(*v, hi, lo);
-    }
+fn soft_bound_body(raw: &[f32], max: &[f32], min: &[f32], out: &mut [f32]) {
+    soft_bound_logvar_into(raw, max, min, out);
 }
 
 #[inline(always)]
@@ -88,9 +86,9 @@ dispatch!(
     (grad: &mut [f32], outputs: &[f32], aux: &[f32])
 );
 dispatch!(
-    soft_bound_logvar_in_place_f32,
+    soft_bound_logvar_f32,
     soft_bound_body,
-    (values: &mut [f32], max: &[f32], min: &[f32])
+    (raw: &[f32], max: &[f32], min: &[f32], out: &mut [f32])
 );
 dispatch!(
     soft_bound_logvar_grad_f32,
@@ -151,12 +149,12 @@ mod tests {
                 .collect();
             let max: Vec<f32> = (0..n).map(|i| 0.5 - 0.01 * (i % 7) as f32).collect();
             let min: Vec<f32> = (0..n).map(|i| -10.0 + 0.02 * (i % 5) as f32).collect();
-            let mut v = raw.clone();
-            soft_bound_logvar_in_place_f32(&mut v, &max, &min);
+            let mut v = vec![0.0; n];
+            soft_bound_logvar_f32(&raw, &max, &min, &mut v);
             let (mut a, mut b, mut c) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
             soft_bound_logvar_grad_f32(&raw, &max, &min, &mut a, &mut b, &mut c);
             for i in 0..n {
-                let want = soft_bound_logvar(raw[i], max[i], min[i]);
+                let want = dembpo_core::gaussian::soft_bound_logvar(raw[i], max[i], min[i]);
                 assert_eq!(v[i].to_bits(), want.to_bits(), "bound at {i} of {n}");
                 let (g0, g1, g2) = soft_bound_logvar_grad(raw[i], max[i], min[i]);
                 assert_eq!(
