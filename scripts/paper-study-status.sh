@@ -4,9 +4,10 @@
 #   scripts/paper-study-status.sh [RUNS_ROOT]        (default /work/runs)
 #
 # Prints the study's binary, whether its runs are going, paused (SIGSTOP) or stopped, then every
-# experiment of the study in the order the study runs them: its budget so far and each run's
-# state, step, time left at its recent pace and last evaluation (`dembpo experiment status`,
-# with the study's own binary), or "not started". Last come the study log's final lines.
+# experiment of the study in the order the study first reaches them (scripts/paper-study-plan.sh,
+# the list the study runs from): its budget so far and each run's state, step, time left at its
+# recent pace and last evaluation (`dembpo experiment status`, with the study's own binary), or
+# "not started". Last come the study log's final lines.
 # It only reads: it never starts, stops or changes a run.
 set -euo pipefail
 runs="${1:-/work/runs}"
@@ -44,8 +45,9 @@ else
 fi
 
 budget() { sed -n 's/^steps = \([0-9]*\)$/\1/p' "$1/experiment.toml"; }
-for exp in hopper-sac hopper-dembpo hopper-dembpo-forward-only hopper-bmpo hopper-mbpo \
-  sac-Hopper-v5-300k ablation-Walker2d-v5 weighting-Walker2d-v5; do
+# shellcheck source=scripts/paper-study-plan.sh
+source "$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)/paper-study-plan.sh"
+for exp in $(paper_study_folders); do
   dir="$runs/$exp"
   echo
   if [[ ! -f "$dir/experiment.toml" ]]; then

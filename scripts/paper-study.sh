@@ -4,23 +4,16 @@
 #
 #   scripts/paper-study.sh [RUNS_ROOT]         (default /work/runs; keep it outside the checkout)
 #
-# The study goes breadth first, in budget stages, so that whenever it stops every variant has
-# been run to the same steps: each stage takes every run of its experiments to the stage's budget
-# (`dembpo experiment` with a larger --steps trains finished runs on from their ends, to the
-# bytes of runs started with that budget), then the next stage raises them again.
-#   Hopper-v5, 3 seeds, stages 25 000 → 50 000 → 100 000 steps, one experiment per variant,
-#   in this order within each stage:
-#     sac, dembpo, dembpo-forward-only, bmpo, mbpo            → RUNS_ROOT/hopper-<variant>
-#   (first what no earlier attempt has measured: the run folders have gone with the machine
-#   twice, and each stage's first variants are the ones a lost folder costs least to have run.
-#   dembpo comes second since 7f81819 changed its rollouts; mbpo's 25k bytes are known twice)
-#   then sac, seed 0, to 300 000 (the paper's longer budget)   → RUNS_ROOT/sac-Hopper-v5-300k
-#   Walker2d-v5, 2 seeds, stages 25 000 → 50 000:
-#     the ablation (mbpo, dembpo-no-constraint, dembpo-forward-only, dembpo)
-#                                                             → RUNS_ROOT/ablation-Walker2d-v5
-#     the weighting study, constant λ = 0.5 and inverted λ     → RUNS_ROOT/weighting-Walker2d-v5
-#     (its third curve, λ decay, is the ablation's dembpo runs: `--lambda decay` is dembpo's
-#     default, so those runs are the same configuration)
+# The study goes in budget stages, in the order scripts/paper-study-plan.sh lists (read once, at
+# the start): mostly breadth first, so that whenever it stops the variants have been run to the
+# same steps, except that MBPO goes to 100 000 steps on Hopper-v5 before the others go past
+# 25 000, since the reproduction of its published curve is what the rest is built on. Each stage
+# takes every run of an experiment to the stage's budget (`dembpo experiment` with a larger
+# --steps trains finished runs on from their ends, to the bytes of runs started with that budget).
+#   Hopper-v5, 3 seeds, one experiment per variant         → RUNS_ROOT/hopper-<variant>
+#   sac, seed 0, to 300 000 (the paper's longer budget)    → RUNS_ROOT/sac-Hopper-v5-300k
+#   Walker2d-v5, 2 seeds, the ablation and the weighting study
+#                                       → RUNS_ROOT/ablation-Walker2d-v5, weighting-Walker2d-v5
 # Every experiment runs 3 runs at once with one GEMM thread each, niced, evaluating every 1 000
 # steps (the preset) and writing a checkpoint every 5 000. A stage an experiment has already
 # passed (its experiment.toml has a larger budget) is skipped.
@@ -158,19 +151,12 @@ stage() {
   fi
   study "$@" --steps "$steps" --out "$out"
 }
-for steps in 25000 50000 100000; do
-  echo "==> Hopper-v5 stage: $steps steps ($(date -u +%FT%TZ))"
-  for variant in sac dembpo dembpo-forward-only bmpo mbpo; do
-    kind=compare
-    [[ "$variant" == dembpo-forward-only ]] && kind=ablation
-    stage "$steps" "$runs/hopper-$variant" "$kind" --env Hopper-v5 --seeds 3 --only "$variant"
-  done
+# shellcheck source=scripts/paper-study-plan.sh
+source "$root/scripts/paper-study-plan.sh"
+mapfile -t plan < <(paper_study_plan)
+for line in "${plan[@]}"; do
+  read -r -a fields <<< "$line"
+  echo "==> stage: ${fields[1]} to ${fields[0]} steps ($(date -u +%FT%TZ))"
+  stage "${fields[0]}" "$runs/${fields[1]}" "${fields[@]:2}"
 done
-stage 300000 "$runs/sac-Hopper-v5-300k" compare --env Hopper-v5 --seeds 1 --only sac
-for steps in 25000 50000; do
-  echo "==> Walker2d-v5 stage: $steps steps ($(date -u +%FT%TZ))"
-  stage "$steps" "$runs/ablation-Walker2d-v5" ablation --env Walker2d-v5 --seeds 2
-  stage "$steps" "$runs/weighting-Walker2d-v5" weighting --env Walker2d-v5 --seeds 2 \
-    --only constant-0.5,inverted
-done
-echo "==> the study is complete ($(date -u +%FT%TZ)); collect it with scripts/collect-results.sh"
+echo "==> the study is complete ($(date -u +%FT%TZ)); collect it with scripts/collect-paper-study.sh"

@@ -33,6 +33,10 @@ cargo fmt --all -- --check
 step "layers point down, no import circles (docs/design.md §2)"
 python3 scripts/check-layers.py
 
+step "scripts parse (bash -n); the paper study's plan is well formed and fully collected"
+for f in scripts/*.sh benches/*.sh core/*.sh; do bash -n "$f"; done
+(source scripts/paper-study-plan.sh && paper_study_plan_check scripts/collect-paper-study.sh)
+
 step "cargo clippy (all targets, warnings are errors)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
