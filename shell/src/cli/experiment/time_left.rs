@@ -70,9 +70,15 @@ fn rounds_left(dir: &Path, step: u64, total: u64) -> Option<f64> {
 }
 
 /// From `provenance.csv`: the steps made since the newest start or resume, over the time since;
-/// `None` when that stretch is younger than [`PACE_AFTER`] or has made no step.
+/// `None` when that stretch is younger than [`PACE_AFTER`] or has made no learning step.
+/// ⚠ Only steps past the random warm-up (`train.init_steps`, from the run's `config.toml`)
+/// count: a stretch from step 0 makes its first 5 000 Hopper steps in seconds, and their pace
+/// would make the hours of learning after them look like minutes. The warm-up's own seconds
+/// stay in the elapsed time, so the estimate errs long by those.
 fn stretch_left(dir: &Path, step: u64, total: u64, now: SystemTime) -> Option<f64> {
     let (since, from) = dembpo::rl::provenance::last_stretch(dir)?;
+    let warm_up = dembpo::rl::budget::read_config(dir).map_or(0, |c| c.train.init_steps);
+    let from = from.max(warm_up);
     let elapsed = now.duration_since(since).ok()?;
     if elapsed < PACE_AFTER || step <= from {
         return None;
@@ -144,6 +150,38 @@ mod tests {
         assert_eq!(left(38_000, 100_000, since - hour), "-");
         assert_eq!(left(100_000, 100_000, since + hour), "-");
         assert_eq!(time_left(&dir, 38_000, 100_000, false, since + hour), "-");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A stretch from the start counts only the steps past the random warm-up: 5 000 random
+    /// steps and 1 000 learning steps in an hour leave 19 h for 19 000 more, not 3.2 h.
+    #[test]
+    fn the_warm_up_s_steps_do_not_set_the_pace() {
+        let dir = folder("warm-up");
+        let since = SystemTime::UNIX_EPOCH + Duration::from_secs(1_797_922_528);
+        std::fs::write(
+            dir.join(dembpo::rl::provenance::FILE),
+            "utc,event,step,version,commit,host,cpu,gemm,threads\n\
+             2026-12-22T06:55:28Z,start,0,0.1.0,e5587ef19b6f,vm,AMD EPYC,avx512,1\n",
+        )
+        .unwrap();
+        let mut config = dembpo::rl::TrainConfig::default();
+        config.train.init_steps = 5_000;
+        std::fs::write(dir.join("config.toml"), toml::to_string(&config).unwrap()).unwrap();
+        let hour = Duration::from_secs(3600);
+        let left = |step, now| time_left(&dir, step, 25_000, true, now);
+        assert_eq!(left(6_000, since + hour), "19.0h");
+        // still in the warm-up, or just past it: nothing to go by yet
+        assert_eq!(left(4_000, since + hour), "-");
+        assert_eq!(left(5_000, since + hour), "-");
+        // a resume after the warm-up counts from where it resumed, as before
+        std::fs::write(
+            dir.join(dembpo::rl::provenance::FILE),
+            "utc,event,step,version,commit,host,cpu,gemm,threads\n\
+             2026-12-22T06:55:28Z,resume,8000,0.1.0,e5587ef19b6f,vm,AMD EPYC,avx512,1\n",
+        )
+        .unwrap();
+        assert_eq!(left(9_000, since + hour), "16.0h");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
