@@ -8,14 +8,13 @@
 #
 # The order:
 #   1. Hopper-v5, 3 seeds, every variant to 25 000 steps, one experiment per variant:
-#        sac, dembpo, dembpo-forward-only                        → hopper-<variant>
+#        sac, dembpo, dembpo-forward-only, mbpo, bmpo             → hopper-<variant>
 #      (first what no earlier attempt had measured: the run folders have gone with the machine
 #      twice; dembpo came second since 7f81819 changed its rollouts)
-#   2. mbpo to 25 000, then 50 000, then 100 000 — issue 19's first item, MBPO's published Hopper
-#      curve, before anything is built on it: a shortfall there is a bug in the machinery every
-#      variant shares until shown otherwise, and would void the later runs of the others
-#   3. bmpo to 25 000 (the 25k comparison complete), then sac, dembpo, dembpo-forward-only and
-#      bmpo to 50 000, then to 100 000
+#   2. mbpo to 50 000, then 100 000 — issue 19's first item, MBPO's published Hopper curve,
+#      before the others go further: a shortfall there is a bug in the machinery every variant
+#      shares until shown otherwise, and would void the others' later runs
+#   3. sac, dembpo, dembpo-forward-only and bmpo to 50 000, then to 100 000
 #   4. sac, seed 0, to 300 000 (the paper's longer budget)      → sac-Hopper-v5-300k
 #   5. Walker2d-v5, 2 seeds, to 25 000, then 50 000:
 #        the ablation (mbpo, dembpo-no-constraint, dembpo-forward-only, dembpo)
@@ -30,9 +29,8 @@ paper_study_plan() {
     [[ "$2" == dembpo-forward-only ]] && kind=ablation
     echo "$1 hopper-$2 $kind ${hopper[*]} --only $2"
   }
-  for v in sac dembpo dembpo-forward-only; do hopper_stage 25000 "$v"; done
-  for steps in 25000 50000 100000; do hopper_stage "$steps" mbpo; done
-  hopper_stage 25000 bmpo
+  for v in sac dembpo dembpo-forward-only mbpo bmpo; do hopper_stage 25000 "$v"; done
+  for steps in 50000 100000; do hopper_stage "$steps" mbpo; done
   for steps in 50000 100000; do
     for v in sac dembpo dembpo-forward-only bmpo; do hopper_stage "$steps" "$v"; done
   done
