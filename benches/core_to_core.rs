@@ -18,20 +18,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Instant;
 
+mod affinity;
+use affinity::pin;
+
 const ROUND_TRIPS: u32 = 50_000;
 const RUNS: usize = 5;
 /// What the other thread writes once it runs pinned.
 const READY: u32 = 2;
-
-/// Pins the calling thread to `cpu`; false when the OS refuses (fewer CPUs, a cpuset).
-fn pin(cpu: usize) -> bool {
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
-    }
-}
 
 /// Seconds per round trip of one run, or `None` when a thread cannot be pinned. The waits are
 /// bare loads, without `spin_loop()`: a PAUSE on each turn adds tens of ns to every hand-off and

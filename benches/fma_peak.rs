@@ -17,6 +17,8 @@
 use std::sync::{Arc, Barrier};
 use std::time::Instant;
 
+use crate::affinity::pin;
+
 /// FMA iterations per measurement (12 chains each): ≈ 0.2–0.4 s at 100 GFLOP/s and 16 lanes.
 const ITERATIONS: u64 = 150_000_000;
 const CHAINS: usize = 12;
@@ -29,16 +31,6 @@ pub struct Reading {
     pub cpu0: f64,
     pub cpu1: f64,
     pub both: f64,
-}
-
-/// Pins the calling thread to `cpu`; false when the OS refuses (fewer CPUs, a cpuset).
-fn pin(cpu: usize) -> bool {
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
-    }
 }
 
 /// The lanes of the widest FMA this CPU has, `None` without one (the portable kernel's CPUs).

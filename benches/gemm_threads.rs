@@ -13,6 +13,7 @@
 
 use std::time::Instant;
 
+mod affinity;
 mod fma_peak;
 
 use dembpo::nn::backend::{KernelKind, MatMut, MatRef, packed_f32};
