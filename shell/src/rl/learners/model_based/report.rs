@@ -329,3 +329,49 @@ pub(super) struct Timing {
     pub(super) policy: f64,
     pub(super) last_round: Option<Instant>,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::MODEL_COLUMNS;
+
+    /// The names in the first column of `docs/model_based.md`'s `model.csv` table.
+    fn documented_columns(doc: &str) -> Vec<String> {
+        let section = doc
+            .split("## `model.csv`")
+            .nth(1)
+            .expect("docs/model_based.md has a `model.csv` section");
+        section
+            .lines()
+            .skip_while(|l| !l.starts_with("| column |"))
+            .skip(2)
+            .take_while(|l| l.starts_with('|'))
+            .flat_map(|row| {
+                let first = row.split('|').nth(1).unwrap_or_default();
+                first
+                    .split('`')
+                    .skip(1)
+                    .step_by(2)
+                    .map(str::to_string)
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn model_csv_columns_are_documented() {
+        let doc = include_str!("../../../../../docs/model_based.md");
+        let documented = documented_columns(doc);
+        let missing: Vec<_> = MODEL_COLUMNS
+            .iter()
+            .filter(|c| !documented.iter().any(|d| d == *c))
+            .collect();
+        let unknown: Vec<_> = documented
+            .iter()
+            .filter(|d| !MODEL_COLUMNS.contains(&d.as_str()))
+            .collect();
+        assert!(
+            missing.is_empty() && unknown.is_empty(),
+            "docs/model_based.md's model.csv table: missing {missing:?}, not written {unknown:?}"
+        );
+    }
+}
