@@ -156,9 +156,18 @@ fn out_of_range_values_are_refused() {
     refused(&["--steps", "0"], "must be at least 1, got 0");
     refused(&["--seed", "-1"], "expected a whole number ≥ 0, got '-1'");
     refused(&["--set", "steps=0"], "steps must be at least 1");
+    // a value of the wrong type or shape names its key
     refused(
         &["--set", "steps=\"ten\""],
-        "invalid type: string \"ten\", expected u64",
+        "steps: invalid type: string \"ten\", expected u64",
+    );
+    refused(
+        &["--algo", "mbpo", "--set", "model_based.horizon=[20,100,1]"],
+        "model_based.horizon: invalid length 3, expected an array of length 4",
+    );
+    refused(
+        &["--set", "sac.hidden=[64,1.5]"],
+        "sac.hidden[1]: invalid type: floating point `1.5`, expected usize",
     );
     refused(
         &["--algo", "mbpo", "--set", "model_based.real_ratio=1.5"],
@@ -187,6 +196,32 @@ fn out_of_range_values_are_refused() {
     );
     refused(&["--set", "threads=65"], "threads must be 1 to 64");
     refused(
+        &["--set", "train.eval_episodes=0"],
+        "train.eval_episodes must be at least 1",
+    );
+    refused(
+        &["--set", "sac.critic_lr=-0.001"],
+        "sac.critic_lr = -0.001 must be a positive learning rate",
+    );
+    // stage 2 with no rows per step never ended before this was refused
+    refused(
+        &["--algo", "dembpo", "--set", "model_based.stage2_batch=0"],
+        "model_based.stage2_batch must be at least 1",
+    );
+    refused(
+        &[
+            "--algo",
+            "dembpo",
+            "--set",
+            "model_based.reverse_hidden=[0]",
+        ],
+        "model_based.reverse_hidden must list positive widths",
+    );
+    refused(
+        &["--algo", "mbpo", "--set", "model_based.retain_epochs=0"],
+        "model_based.retain_epochs must be at least 1",
+    );
+    refused(
         &["--set", "sac.hidden=[64,0]"],
         "sac.hidden must list positive widths",
     );
@@ -202,6 +237,23 @@ fn out_of_range_values_are_refused() {
         ],
         "the model pool would need",
     );
+}
+
+#[test]
+fn resuming_a_folder_that_is_not_there_says_so() {
+    let dir = tmp("no-such-run");
+    let o = dembpo(&["train", "--resume", dir.to_str().unwrap(), "--quiet"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(
+        err.trim_end(),
+        format!(
+            "error: nothing to resume: {} is not a folder (give a run folder, e.g. \
+             runs/dembpo-Hopper-v5-s0)",
+            dir.display()
+        )
+    );
+    assert!(!dir.exists());
 }
 
 #[test]

@@ -284,6 +284,12 @@ fn start(
 
 /// `--resume DIR [--checkpoint FILE] [--steps N]`.
 fn resume(args: &TrainArgs, dir: &Path, fault: Option<fault::Fault>) -> anyhow::Result<()> {
+    if !dir.is_dir() {
+        return Err(bad_input(format!(
+            "nothing to resume: {} is not a folder (give a run folder, e.g. runs/dembpo-Hopper-v5-s0)",
+            dir.display()
+        )));
+    }
     // another process training in DIR is said first (its checkpoints are moving under us)
     RunLock::check_free(dir).map_err(lock_error)?;
     if let Some(steps) = args.steps {

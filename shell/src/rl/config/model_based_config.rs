@@ -361,6 +361,34 @@ impl ModelBasedConfig {
         if self.rollout_batch == 0 {
             return bad("model_based.rollout_batch must be at least 1".into());
         }
+        if self.updates_per_step == 0 {
+            return bad("model_based.updates_per_step must be at least 1".into());
+        }
+        if self.retain_epochs == 0 {
+            return bad("model_based.retain_epochs must be at least 1".into());
+        }
+        if self.max_model_epochs == Some(0) {
+            return bad(
+                "model_based.max_model_epochs must be at least 1 (or unset: no cap)".into(),
+            );
+        }
+        for (name, widths) in [
+            ("model_based.model_hidden", &self.model_hidden),
+            ("model_based.reverse_hidden", &self.reverse_hidden),
+        ] {
+            if widths.is_empty() || widths.contains(&0) {
+                return bad(format!("{name} must list positive widths, e.g. [200, 200]"));
+            }
+        }
+        if self.stage2_batch == 0 {
+            return bad("model_based.stage2_batch must be at least 1".into());
+        }
+        if !(self.stage2_lr > 0.0 && self.stage2_lr.is_finite()) {
+            return bad(format!(
+                "model_based.stage2_lr = {} must be a positive learning rate",
+                self.stage2_lr
+            ));
+        }
         if !(0.0..=1.0).contains(&self.real_ratio) {
             return bad(format!(
                 "model_based.real_ratio = {} must lie in [0, 1]",
@@ -432,7 +460,7 @@ mod tests {
     fn bad_settings_are_errors() {
         let d = ModelBasedConfig::default;
         // (configuration, the whole message, or `None`: it names "horizon").
-        let cases: [(ModelBasedConfig, Option<&str>); 7] = [
+        let cases: [(ModelBasedConfig, Option<&str>); 15] = [
             (
                 ModelBasedConfig {
                     real_ratio: 1.5,
@@ -482,6 +510,63 @@ mod tests {
                     "model_based.mpc_candidates = 100001 must lie in 1..=100000 when \
                      model_based.planning_horizon > 0",
                 ),
+            ),
+            (
+                ModelBasedConfig {
+                    updates_per_step: 0,
+                    ..d()
+                },
+                Some("model_based.updates_per_step must be at least 1"),
+            ),
+            (
+                ModelBasedConfig {
+                    retain_epochs: 0,
+                    ..d()
+                },
+                Some("model_based.retain_epochs must be at least 1"),
+            ),
+            (
+                ModelBasedConfig {
+                    max_model_epochs: Some(0),
+                    ..d()
+                },
+                Some("model_based.max_model_epochs must be at least 1 (or unset: no cap)"),
+            ),
+            (
+                ModelBasedConfig {
+                    model_hidden: vec![200, 0],
+                    ..d()
+                },
+                Some("model_based.model_hidden must list positive widths, e.g. [200, 200]"),
+            ),
+            (
+                ModelBasedConfig {
+                    reverse_hidden: vec![],
+                    ..d()
+                },
+                Some("model_based.reverse_hidden must list positive widths, e.g. [200, 200]"),
+            ),
+            // stage 2 with no rows per step never ends (it hung before this check)
+            (
+                ModelBasedConfig {
+                    stage2_batch: 0,
+                    ..d()
+                },
+                Some("model_based.stage2_batch must be at least 1"),
+            ),
+            (
+                ModelBasedConfig {
+                    stage2_lr: -1e-4,
+                    ..d()
+                },
+                Some("model_based.stage2_lr = -0.0001 must be a positive learning rate"),
+            ),
+            (
+                ModelBasedConfig {
+                    stage2_lr: f64::NAN,
+                    ..d()
+                },
+                Some("model_based.stage2_lr = NaN must be a positive learning rate"),
             ),
         ];
         for (config, want) in cases {

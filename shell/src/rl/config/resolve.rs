@@ -139,15 +139,22 @@ pub fn resolve(
     for set in sets {
         apply_set(&mut table, set)?;
     }
-    let mut config: TrainConfig =
-        toml::Value::Table(table.clone())
-            .try_into()
-            .map_err(|e: toml::de::Error| {
-                ConfigError::Parse(
-                    explain_unknown_field(e.message(), &table)
-                        .unwrap_or_else(|| e.message().to_string()),
-                )
-            })?;
+    // serde's message with the dotted key it is about ("model_based.horizon: invalid length 3,
+    // expected an array of length 4"), or the unknown key explained
+    let mut config: TrainConfig = serde_path_to_error::deserialize(toml::Value::Table(
+        table.clone(),
+    ))
+    .map_err(|e: serde_path_to_error::Error<toml::de::Error>| {
+        let message = e.inner().message();
+        let path = e.path().to_string();
+        ConfigError::Parse(explain_unknown_field(message, &table).unwrap_or_else(|| {
+            if path.is_empty() || path == "." {
+                message.to_string()
+            } else {
+                format!("{path}: {message}")
+            }
+        }))
+    })?;
     config.dembpo_version = env!("CARGO_PKG_VERSION").to_string();
     config.validate()?;
     Ok(config)

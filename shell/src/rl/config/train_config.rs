@@ -146,6 +146,12 @@ impl TrainConfig {
         if t.buffer_size == 0 {
             return bad("train.buffer_size must be at least 1");
         }
+        if t.eval_episodes == 0 {
+            return bad("train.eval_episodes must be at least 1");
+        }
+        if t.updates_per_step == 0 {
+            return bad("train.updates_per_step must be at least 1");
+        }
         let s = &self.sac;
         if s.batch_size == 0 || s.target_update_interval == 0 {
             return bad("sac.batch_size and sac.target_update_interval must be at least 1");
@@ -158,6 +164,20 @@ impl TrainConfig {
         }
         if !(s.init_alpha > 0.0 && s.init_alpha.is_finite()) {
             return bad("sac.init_alpha must be positive");
+        }
+        for (name, lr) in [
+            ("sac.actor_lr", s.actor_lr),
+            ("sac.critic_lr", s.critic_lr),
+            ("sac.alpha_lr", s.alpha_lr),
+        ] {
+            if !(lr > 0.0 && lr.is_finite()) {
+                return Err(ConfigError::Invalid(format!(
+                    "{name} = {lr} must be a positive learning rate"
+                )));
+            }
+        }
+        if s.target_entropy.is_some_and(|h| !h.is_finite()) {
+            return bad("sac.target_entropy must be a finite number (or unset: −dim(A))");
         }
         if self.algo.is_model_based() {
             self.model_based.validate()?;
