@@ -185,6 +185,12 @@ pub enum WeightsError {
     )]
     NoWeights { run: PathBuf },
     #[error(
+        "{} keeps a run's logs but no networks (no weights/ and no checkpoints/, as in results/, which keeps only the small files): train it again with `dembpo train --config {}`",
+        run.display(),
+        run.join("config.toml").display()
+    )]
+    LogsOnly { run: PathBuf },
+    #[error(
         "{} has no weights/best/: no evaluation of the run has finished yet (train.eval_interval)",
         run.display()
     )]
@@ -213,6 +219,13 @@ pub fn folder(run: &Path, which: Which) -> Result<PathBuf, WeightsError> {
                 Ok(weights)
             } else if has_actor(&latest) {
                 Ok(latest)
+            } else if !weights.exists()
+                && !run.join(crate::checkpoint::DIR).exists()
+                && run.join("config.toml").is_file()
+            {
+                Err(WeightsError::LogsOnly {
+                    run: run.to_path_buf(),
+                })
             } else {
                 Err(WeightsError::NoWeights {
                     run: run.to_path_buf(),
@@ -283,6 +296,12 @@ mod tests {
             err.to_string().contains("has no exported networks"),
             "{err}"
         );
+        // a folder of logs alone (a results/ copy) says how to get networks back
+        std::fs::create_dir_all(&run).unwrap();
+        std::fs::write(run.join("config.toml"), "").unwrap();
+        let err = folder(&run, Which::Final).unwrap_err().to_string();
+        assert!(err.contains("keeps a run's logs but no networks"), "{err}");
+        assert!(err.contains("dembpo train --config"), "{err}");
         let weights = run.join(WEIGHTS);
         publish(&weights, LATEST, &[("actor.dcw".into(), b"x".to_vec())]).unwrap();
         assert_eq!(folder(&run, Which::Final).unwrap(), weights.join(LATEST));
