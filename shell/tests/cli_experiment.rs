@@ -350,4 +350,23 @@ fn experiment_bad_input() {
     let o = run(&["ablation", "--steps", "10", "--env", "Hopper-v4"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("did you mean 'Hopper-v5'?"));
+    // a --set that one variant's runs would refuse is said once, before anything is written
+    // (it used to start every run and report each as failed)
+    let out = std::env::temp_dir().join(format!("dembpo-exp-bad-set-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let o = run(&[
+        "compare",
+        "--steps",
+        "10",
+        "--set",
+        "model_based.stage2_batch=0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim(),
+        "error: variant dembpo: model_based.stage2_batch must be at least 1"
+    );
+    assert!(!out.exists(), "a refused experiment wrote {}", out.display());
 }

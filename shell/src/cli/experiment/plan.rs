@@ -128,6 +128,33 @@ pub(super) fn train_args(
     a
 }
 
+/// Every variant's configuration resolved as its runs' `dembpo train` will resolve it, so that a
+/// bad `--set` is said once, before the plan is written or any run starts.
+pub(super) fn check_configurations(
+    args: &ExperimentArgs,
+    variants: &[Variant],
+) -> anyhow::Result<()> {
+    #[derive(clap::Parser)]
+    struct Train {
+        #[command(flatten)]
+        args: crate::cli::train::TrainArgs,
+    }
+    for v in variants {
+        let argv = std::iter::once("train".to_string()).chain(train_args(
+            v,
+            args,
+            0,
+            Path::new("unused"),
+            1,
+        ));
+        let train = <Train as clap::Parser>::try_parse_from(argv)
+            .map_err(|e| bad_input(format!("variant {}: {}", v.label, e.kind())))?;
+        crate::cli::train::resolve_config(&train.args)
+            .map_err(|e| bad_input(format!("variant {}: {e}", v.label)))?;
+    }
+    Ok(())
+}
+
 /// The learning curves and the results table of the experiment in `out` (as `dembpo plot <out>`).
 pub(super) fn report(out: &Path, plan: &Plan) -> anyhow::Result<()> {
     crate::cli::plot::run(crate::cli::plot::PlotArgs {

@@ -6,7 +6,9 @@ use std::path::PathBuf;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::local::{plan_jobs, run_jobs};
-use super::plan::{ExperimentArgs, Plan, Variant, check_or_write_plan, report, study_name};
+use super::plan::{
+    ExperimentArgs, Plan, Variant, check_configurations, check_or_write_plan, report, study_name,
+};
 use super::slurm;
 use crate::cli::errors::bad_input;
 
@@ -25,6 +27,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     // every run's `dembpo train` would refuse a bad DEMBPO_GEMM_KERNEL: say so once, first
     dembpo::nn::backend::KernelKind::chosen().map_err(|e| bad_input(e.to_string()))?;
     let variants = selected_variants(&args)?;
+    check_configurations(&args, &variants)?;
     let cores = available_cores();
     let jobs = args.jobs.unwrap_or(cores);
     if jobs == 0 {
