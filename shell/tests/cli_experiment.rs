@@ -368,5 +368,9 @@ fn experiment_bad_input() {
         String::from_utf8_lossy(&o.stderr).trim(),
         "error: variant dembpo: model_based.stage2_batch must be at least 1"
     );
-    assert!(!out.exists(), "a refused experiment wrote {}", out.display());
+    assert!(
+        !out.exists(),
+        "a refused experiment wrote {}",
+        out.display()
+    );
 }

@@ -187,6 +187,31 @@ fn plot_bad_input() {
         String::from_utf8_lossy(&o.stderr).trim(),
         "error: cannot read /nonexistent/dir: no such folder"
     );
+    // a run's eval.csv given instead of its folder
+    let file = empty.join("eval.csv");
+    std::fs::write(&file, "step,eval/return\n").unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args(["plot", file.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim(),
+        format!(
+            "error: cannot read {}: a file, not a folder: give the run folder that holds it",
+            file.display()
+        )
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args(["plot", empty.to_str().unwrap(), "--reference", "inf"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("expected a return, a finite number"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]

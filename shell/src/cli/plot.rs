@@ -25,7 +25,7 @@ pub struct PlotArgs {
     #[arg(long, default_value = "evaluation return")]
     pub title: String,
     /// A dashed horizontal reference line, e.g. SAC's asymptote.
-    #[arg(long)]
+    #[arg(long, value_parser = finite_return)]
     pub reference: Option<f64>,
     #[arg(long, default_value = "reference")]
     pub reference_label: String,

@@ -123,9 +123,14 @@ pub fn collect(dirs: &[PathBuf]) -> Result<BTreeMap<String, Vec<Run>>, ReportErr
     let mut groups: BTreeMap<String, Vec<Run>> = BTreeMap::new();
     for dir in dirs {
         if !dir.is_dir() {
+            let reason = if dir.is_file() {
+                "a file, not a folder: give the run folder that holds it"
+            } else {
+                "no such folder"
+            };
             return Err(ReportError::Read {
                 path: dir.display().to_string(),
-                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such folder"),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, reason),
             });
         }
         let before: usize = groups.values().map(Vec::len).sum();
