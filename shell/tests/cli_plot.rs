@@ -162,56 +162,44 @@ fn statistics_at_steps_and_thresholds() {
     }
 }
 
+/// `dembpo plot ARGS`, which must be refused (exit 2): its stderr, trimmed.
+fn refused(args: &[&str]) -> String {
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .arg("plot")
+        .args(args)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).trim().to_string();
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    err
+}
+
 #[test]
 fn plot_bad_input() {
     let empty = tmp("empty");
-    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
-        .args(["plot", empty.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(
-        err.trim(),
+        refused(&[empty.to_str().unwrap()]),
         format!(
             "error: no runs found under {} (a run folder holds eval.csv)",
             empty.display()
         )
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
-        .args(["plot", "/nonexistent/dir"])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
     assert_eq!(
-        String::from_utf8_lossy(&o.stderr).trim(),
+        refused(&["/nonexistent/dir"]),
         "error: cannot read /nonexistent/dir: no such folder"
     );
     // a run's eval.csv given instead of its folder
     let file = empty.join("eval.csv");
     std::fs::write(&file, "step,eval/return\n").unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
-        .args(["plot", file.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
     assert_eq!(
-        String::from_utf8_lossy(&o.stderr).trim(),
+        refused(&[file.to_str().unwrap()]),
         format!(
             "error: cannot read {}: a file, not a folder: give the run folder that holds it",
             file.display()
         )
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
-        .args(["plot", empty.to_str().unwrap(), "--reference", "inf"])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("expected a return, a finite number"),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let err = refused(&[empty.to_str().unwrap(), "--reference", "inf"]);
+    assert!(err.contains("expected a return, a finite number"), "{err}");
 }
 
 #[test]
@@ -311,43 +299,27 @@ fn published_curves_are_quoted_and_checked() {
         "{table}"
     );
 
-    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
-        .args(["plot", exp.to_str().unwrap(), "--published"])
-        .arg(paper.to_str().unwrap())
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = refused(&[
+        exp.to_str().unwrap(),
+        "--published",
+        paper.to_str().unwrap(),
+    ]);
     assert!(err.contains("expected LABEL=FILE"), "{err}");
 
     let bad = exp.join("bad.csv");
     std::fs::write(&bad, "step,return\n5000,450\n20000,900\n").unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
-        .args(["plot", exp.to_str().unwrap(), "--published"])
-        .arg(format!("paper={}", bad.display()))
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
+    let published = format!("paper={}", bad.display());
     assert_eq!(
-        String::from_utf8_lossy(&o.stderr).trim(),
+        refused(&[exp.to_str().unwrap(), "--published", &published]),
         format!(
             "error: {}: a published curve needs the columns step,mean,low,high; 'mean' is missing",
             bad.display()
         )
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
-        .args([
-            "plot",
-            exp.to_str().unwrap(),
-            "--published",
-            "paper=/nonexistent/p.csv",
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("cannot read /nonexistent/p.csv"),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let err = refused(&[
+        exp.to_str().unwrap(),
+        "--published",
+        "paper=/nonexistent/p.csv",
+    ]);
+    assert!(err.contains("cannot read /nonexistent/p.csv"), "{err}");
 }
