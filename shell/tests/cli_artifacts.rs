@@ -310,6 +310,9 @@ fn a_run_stopped_with_ctrl_c_is_exported_and_evaluated_and_keeps_its_best_policy
     let bare = out.join("bare");
     std::fs::create_dir_all(&bare).unwrap();
     std::fs::copy(run.join("config.toml"), bare.join("config.toml")).unwrap();
+    // a run folder gets its lock file when the run starts (a folder without one is a copy of a
+    // run's logs, as results/ keeps)
+    std::fs::write(bare.join("run.lock"), "").unwrap();
     let bare_s = bare.to_str().unwrap();
     refused(
         &["eval", "--run", bare_s],

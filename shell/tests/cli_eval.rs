@@ -307,6 +307,9 @@ fn firmware_exports(run: &Path, out: &Path) {
     let bare = out.join("unfinished");
     std::fs::create_dir_all(&bare).unwrap();
     std::fs::copy(run.join("config.toml"), bare.join("config.toml")).unwrap();
+    // a run folder gets its lock file when the run starts (a folder without one is a copy of a
+    // run's logs, as results/ keeps)
+    std::fs::write(bare.join("run.lock"), "").unwrap();
     refused(
         &[
             "export",

@@ -184,6 +184,8 @@ pub enum WeightsError {
         run.display()
     )]
     NoWeights { run: PathBuf },
+    /// A folder of a run's small files alone (a `results/` copy: no weights/, no checkpoints/ and
+    /// no run.lock, which every run folder gets when its run starts).
     #[error(
         "{} keeps a run's logs but no networks (no weights/ and no checkpoints/, as in results/, which keeps only the small files): train it again with `dembpo train --config {}`",
         run.display(),
@@ -221,6 +223,7 @@ pub fn folder(run: &Path, which: Which) -> Result<PathBuf, WeightsError> {
                 Ok(latest)
             } else if !weights.exists()
                 && !run.join(crate::checkpoint::DIR).exists()
+                && !run.join(crate::rl::run_lock::LOCK_FILE).exists()
                 && run.join("config.toml").is_file()
             {
                 Err(WeightsError::LogsOnly {
@@ -302,6 +305,13 @@ mod tests {
         let err = folder(&run, Which::Final).unwrap_err().to_string();
         assert!(err.contains("keeps a run's logs but no networks"), "{err}");
         assert!(err.contains("dembpo train --config"), "{err}");
+        // with its lock file it is a run that has not written a checkpoint yet
+        std::fs::write(run.join(crate::rl::run_lock::LOCK_FILE), "").unwrap();
+        let err = folder(&run, Which::Final).unwrap_err().to_string();
+        assert!(
+            err.contains("has not reached its first checkpoint"),
+            "{err}"
+        );
         let weights = run.join(WEIGHTS);
         publish(&weights, LATEST, &[("actor.dcw".into(), b"x".to_vec())]).unwrap();
         assert_eq!(folder(&run, Which::Final).unwrap(), weights.join(LATEST));
