@@ -97,8 +97,18 @@ fn a_raised_run_writes_the_bytes_of_the_longer_run() {
             &["--resume", missing.to_str().unwrap(), "--steps", "9"],
             &[],
         ),
+        "is not a folder (give a run folder",
+    );
+    // a folder that is there but holds no run
+    std::fs::create_dir_all(&missing).unwrap();
+    refused(
+        &train(
+            &["--resume", missing.to_str().unwrap(), "--steps", "9"],
+            &[],
+        ),
         "holds no run (no config.toml)",
     );
+    let _ = std::fs::remove_dir_all(&missing);
     for d in [direct, resumed, continued] {
         let _ = std::fs::remove_dir_all(d);
     }
