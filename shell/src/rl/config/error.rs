@@ -32,3 +32,23 @@ fn unknown_algo_message(name: &str, valid: &[&str]) -> String {
         valid.join(", ")
     )
 }
+
+/// The one rule for every list of layer widths: at least one, none zero.
+pub(super) fn check_widths(name: &str, widths: &[usize], example: &str) -> Result<(), ConfigError> {
+    if widths.is_empty() || widths.contains(&0) {
+        return Err(ConfigError::Invalid(format!(
+            "{name} must list positive widths, e.g. {example}"
+        )));
+    }
+    Ok(())
+}
+
+/// The one rule for every learning rate: positive and finite.
+pub(super) fn check_learning_rate(name: &str, lr: f64) -> Result<(), ConfigError> {
+    if !(lr > 0.0 && lr.is_finite()) {
+        return Err(ConfigError::Invalid(format!(
+            "{name} = {lr} must be a positive learning rate"
+        )));
+    }
+    Ok(())
+}

@@ -5,7 +5,7 @@ use dembpo_core::rollout::RolloutMode;
 use dembpo_core::schedule::{BetaSchedule, HorizonSchedule, LambdaSchedule};
 use serde::{Deserialize, Serialize};
 
-use super::error::ConfigError;
+use super::error::{ConfigError, check_learning_rate, check_widths};
 use crate::env::EnvSpec;
 use crate::model::stage2::BiasEstimate;
 use crate::rl::replay::{Pool, TransitionDims};
@@ -372,23 +372,16 @@ impl ModelBasedConfig {
                 "model_based.max_model_epochs must be at least 1 (or unset: no cap)".into(),
             );
         }
-        for (name, widths) in [
-            ("model_based.model_hidden", &self.model_hidden),
-            ("model_based.reverse_hidden", &self.reverse_hidden),
-        ] {
-            if widths.is_empty() || widths.contains(&0) {
-                return bad(format!("{name} must list positive widths, e.g. [200, 200]"));
-            }
-        }
+        check_widths("model_based.model_hidden", &self.model_hidden, "[200, 200]")?;
+        check_widths(
+            "model_based.reverse_hidden",
+            &self.reverse_hidden,
+            "[200, 200]",
+        )?;
         if self.stage2_batch == 0 {
             return bad("model_based.stage2_batch must be at least 1".into());
         }
-        if !(self.stage2_lr > 0.0 && self.stage2_lr.is_finite()) {
-            return bad(format!(
-                "model_based.stage2_lr = {} must be a positive learning rate",
-                self.stage2_lr
-            ));
-        }
+        check_learning_rate("model_based.stage2_lr", self.stage2_lr)?;
         if !(0.0..=1.0).contains(&self.real_ratio) {
             return bad(format!(
                 "model_based.real_ratio = {} must lie in [0, 1]",

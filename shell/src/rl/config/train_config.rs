@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::algo::Algo;
-use super::error::ConfigError;
+use super::error::{ConfigError, check_learning_rate, check_widths};
 use super::model_based_config::ModelBasedConfig;
 use super::sac_config::SacConfig;
 use crate::env::{Env, EnvError, EnvOptions, EnvSpec};
@@ -156,26 +156,16 @@ impl TrainConfig {
         if s.batch_size == 0 || s.target_update_interval == 0 {
             return bad("sac.batch_size and sac.target_update_interval must be at least 1");
         }
-        if s.hidden.is_empty() || s.hidden.contains(&0) {
-            return bad("sac.hidden must list positive widths, e.g. [256, 256]");
-        }
+        check_widths("sac.hidden", &s.hidden, "[256, 256]")?;
         if !(0.0..=1.0).contains(&s.gamma) || !(0.0..=1.0).contains(&s.tau) {
             return bad("sac.gamma and sac.tau must lie in [0, 1]");
         }
         if !(s.init_alpha > 0.0 && s.init_alpha.is_finite()) {
             return bad("sac.init_alpha must be positive");
         }
-        for (name, lr) in [
-            ("sac.actor_lr", s.actor_lr),
-            ("sac.critic_lr", s.critic_lr),
-            ("sac.alpha_lr", s.alpha_lr),
-        ] {
-            if !(lr > 0.0 && lr.is_finite()) {
-                return Err(ConfigError::Invalid(format!(
-                    "{name} = {lr} must be a positive learning rate"
-                )));
-            }
-        }
+        check_learning_rate("sac.actor_lr", s.actor_lr)?;
+        check_learning_rate("sac.critic_lr", s.critic_lr)?;
+        check_learning_rate("sac.alpha_lr", s.alpha_lr)?;
         if s.target_entropy.is_some_and(|h| !h.is_finite()) {
             return bad("sac.target_entropy must be a finite number (or unset: −dim(A))");
         }
