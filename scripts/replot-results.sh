@@ -5,10 +5,10 @@
 #
 #   scripts/replot-results.sh [--check] [STUDY…]
 #
-# Without --check it rewrites results/<study>/{results.md,curves.png} and the runs' model
-# figures. With --check it plots a copy in a temporary folder and fails, showing the difference,
-# where a committed results.md is not what its files give: the test suite runs it so, so that
-# every committed table is one anyone can regenerate.
+# Without --check it rewrites results/<study>/{results.md,curves.png,equal-steps.png} and the
+# runs' model figures. With --check it plots a copy in a temporary folder and fails, showing
+# the difference, where a committed results.md is not what its files give: the test suite runs
+# it so, so that every committed table is one anyone can regenerate.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"

@@ -55,6 +55,19 @@ fn two_variants(name: &str) -> PathBuf {
     exp
 }
 
+/// Whether any pixel of the PNG at `path` has the colour `rgb`.
+fn has_colour(path: &Path, rgb: [u8; 3]) -> bool {
+    let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let channels = info.color_type.samples();
+    assert!(channels >= 3, "{:?}", info.color_type);
+    buf[..info.buffer_size()]
+        .chunks_exact(channels)
+        .any(|p| p[..3] == rgb)
+}
+
 fn png_size(path: &Path) -> (u32, u32) {
     let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
     let mut reader = decoder.read_info().unwrap();
@@ -79,6 +92,8 @@ fn experiment_plot_and_table() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(png_size(&exp.join("curves.png")), (1000, 640));
+    // no --at steps, no figure of them
+    assert!(!exp.join("equal-steps.png").exists());
     let table = std::fs::read_to_string(exp.join("results.md")).unwrap();
     assert!(table.contains("| dembpo | 2 | 1005.0 ± 5.0 |"), "{table}");
     assert!(table.contains("| mbpo | 2 | 805.0 ± 5.0 |"), "{table}");
@@ -131,12 +146,31 @@ fn statistics_at_steps_and_thresholds() {
         table.contains("| mbpo | 2 | 805.0 [800.0, 810.0] | — | 402.5 [400.0, 405.0] | — (0/2 there) | 7000 (2/2) | not reached (0/2) |"),
         "{table}"
     );
+    // every seed at 5000, the step both variants reached: one column (return, then area), two
+    // lines a panel, in the curves' colours (dembpo blue, mbpo vermilion)
+    let strips = exp.join("equal-steps.png");
+    assert_eq!(png_size(&strips), (610, 396));
+    assert!(has_colour(&strips, [0, 114, 178]));
+    assert!(has_colour(&strips, [213, 94, 0]));
+    assert!(
+        !has_colour(&strips, [0, 158, 115]),
+        "a third variant's colour"
+    );
     // the area under each curve to 5000 steps (returns climbing linearly from 0): 2.5 × the
     // climb per 1000 steps; nobody is at 20 000
     assert!(
         table.contains("| variant | seeds | mean return to 5000 (AUC) [95 % CI] | mean return to 20000 (AUC) [95 % CI] |\n|---|---:|---:|---:|\n| dembpo | 2 | 251.2 [250.0, 252.5] | — (0/2 there) |\n| mbpo | 2 | 201.2 [200.0, 202.5] | — (0/2 there) |"),
         "{table}"
     );
+    // a step nobody reached draws no figure, and is no error
+    let none = two_variants("stats-unreached");
+    let o = Command::new(env!("CARGO_BIN_EXE_dembpo"))
+        .args(["plot", none.to_str().unwrap(), "--at", "20000"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(none.join("curves.png").exists());
+    assert!(!none.join("equal-steps.png").exists());
     for (flag, value, why) in [
         (
             "--at",

@@ -1,5 +1,6 @@
 //! `dembpo plot DIR…`: learning curves (PNG) and the results table (Markdown) of runs or
-//! experiments, plus each run's model diagnostics when it has a `model.csv`.
+//! experiments, every seed at the `--at` steps (PNG), plus each run's model diagnostics when it
+//! has a `model.csv`.
 
 use std::path::PathBuf;
 
@@ -7,11 +8,13 @@ use anyhow::Context;
 use clap::Args;
 use dembpo::report::ReportError;
 use dembpo::report::curves::{curves, markdown_table};
+use dembpo::report::equal_steps::equal_steps;
 use dembpo::report::model_figures::{run_figures, study_episode_ends};
 use dembpo::report::plot::{Reference, learning_curves_png};
 use dembpo::report::published::{PublishedCurve, published_table};
 use dembpo::report::runs::{Until, collect, cut_at};
 use dembpo::report::stats::{area_table, statistics_table};
+use dembpo::report::strip_plot::equal_steps_png;
 
 #[derive(Debug, Args)]
 pub struct PlotArgs {
@@ -116,6 +119,19 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
         &png,
         learning_curves_png(&png, &args.title, &curves, reference.as_ref(), &published),
     )?;
+    // Every seed at the `--at` steps that at least one variant reached in full.
+    let labelled: Vec<(&str, &[_])> = groups
+        .iter()
+        .map(|(label, runs)| (label.as_str(), runs.as_slice()))
+        .collect();
+    let panels = equal_steps(&labelled, &args.at);
+    if !panels.is_empty() {
+        let png = out.join("equal-steps.png");
+        drawn(
+            &png,
+            equal_steps_png(&png, &args.title, &panels, &published),
+        )?;
+    }
 
     for (label, runs) in &groups {
         for run in runs {

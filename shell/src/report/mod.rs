@@ -2,16 +2,18 @@
 //! of final and area-under-curve returns with the statistics of `stats` (bootstrap intervals,
 //! IQM, returns at chosen steps, steps to chosen returns), and per-round model diagnostics (λ,
 //! bias and shift W2, rollout directions) from `model.csv`; published curves drawn and quoted
-//! beside them.
+//! beside them; and, at chosen steps, every seed's return and area side by side.
 
 pub mod csv_table;
 pub mod curves;
+pub mod equal_steps;
 pub mod legend;
 pub mod model_figures;
 pub mod plot;
 pub mod published;
 pub mod runs;
 pub mod stats;
+pub mod strip_plot;
 
 use thiserror::Error;
 

@@ -23,7 +23,7 @@ pub const HEIGHT: u32 = 640;
 static DEJAVU_SANS: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// Colour-blind-safe palette (Okabe & Ito 2008).
-const PALETTE: [RGBColor; 8] = [
+pub(super) const PALETTE: [RGBColor; 8] = [
     RGBColor(0, 114, 178),
     RGBColor(213, 94, 0),
     RGBColor(0, 158, 115),
@@ -36,7 +36,7 @@ const PALETTE: [RGBColor; 8] = [
 
 /// Registers the font once per process (plotters' ab_glyph backend needs `'static` bytes): the
 /// TrueType file `$DEMBPO_FONT` names when it is set, else the embedded DejaVu Sans.
-fn ensure_font() -> Result<(), ReportError> {
+pub(super) fn ensure_font() -> Result<(), ReportError> {
     static FONT: OnceLock<Result<(), String>> = OnceLock::new();
     let r = FONT.get_or_init(|| {
         let (bytes, what): (&'static [u8], String) = match std::env::var_os("DEMBPO_FONT") {
@@ -57,11 +57,11 @@ fn ensure_font() -> Result<(), ReportError> {
     r.clone().map_err(ReportError::NoFont)
 }
 
-fn plot_err<E: std::fmt::Display>(e: E) -> ReportError {
+pub(super) fn plot_err<E: std::fmt::Display>(e: E) -> ReportError {
     ReportError::Plot(e.to_string())
 }
 
-fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+pub(super) fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
