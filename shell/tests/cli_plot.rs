@@ -306,8 +306,9 @@ fn plots_need_no_system_font_and_a_bad_font_override_is_refused() {
     assert!(exp.join("results.md").is_file());
 }
 
-/// A published curve is drawn and quoted at the `--at` steps where it has a point; a value
-/// without a label and a file that is not a curve are refused with one line and exit code 2.
+/// A published curve is drawn and quoted at the `--at` steps where it has a point, each
+/// variant's mean beside it, placed against its band; a value without a label and a file that
+/// is not a curve are refused with one line and exit code 2.
 #[test]
 fn published_curves_are_quoted_and_checked() {
     let exp = two_variants("published");
@@ -333,8 +334,10 @@ fn published_curves_are_quoted_and_checked() {
     let table = std::fs::read_to_string(exp.join("results.md")).unwrap();
     assert!(
         table.contains(
-            "| published curve | step | return | band (as published) |\n|---|---:|---:|---:|\n\
-             | their paper | 5000 | 450 | 300 – 600 |\n| their paper | 8000 | — | — |\n"
+            "| published curve | step | return | band (as published) | dembpo: mean | mbpo: mean |\n\
+             |---|---:|---:|---:|---:|---:|\n\
+             | their paper | 5000 | 450 | 300 – 600 | 502.5 (in band) | 402.5 (in band) |\n\
+             | their paper | 8000 | — | — | 804.0 | 644.0 |\n"
         ),
         "{table}"
     );

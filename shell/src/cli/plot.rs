@@ -107,8 +107,15 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
     if !args.at.is_empty() {
         table = format!("{table}\n{}", area_table(&curves, &runs, &args.at));
     }
+    let labelled: Vec<(&str, &[_])> = groups
+        .iter()
+        .map(|(label, runs)| (label.as_str(), runs.as_slice()))
+        .collect();
     if !published.is_empty() {
-        table = format!("{table}\n{}", published_table(&published, &args.at));
+        table = format!(
+            "{table}\n{}",
+            published_table(&published, &args.at, &labelled)
+        );
     }
     let md = out.join("results.md");
     std::fs::write(&md, &table).with_context(|| format!("cannot write {}", md.display()))?;
@@ -120,10 +127,6 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
         learning_curves_png(&png, &args.title, &curves, reference.as_ref(), &published),
     )?;
     // Every seed at the `--at` steps that at least one variant reached in full.
-    let labelled: Vec<(&str, &[_])> = groups
-        .iter()
-        .map(|(label, runs)| (label.as_str(), runs.as_slice()))
-        .collect();
     let panels = equal_steps(&labelled, &args.at);
     if !panels.is_empty() {
         let png = out.join("equal-steps.png");

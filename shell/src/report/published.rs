@@ -10,6 +10,8 @@ use std::path::Path;
 
 use super::ReportError;
 use super::csv_table::Table;
+use super::runs::Run;
+use super::stats::return_at;
 
 /// The columns a published-curve file must have, in any order.
 pub const COLUMNS: [&str; 4] = ["step", "mean", "low", "high"];
@@ -128,15 +130,25 @@ impl PublishedCurve {
 }
 
 /// The published points as a Markdown table, one row per curve and step: at the steps of `at`
-/// where a curve has a point, or at all its points when `at` is empty. Empty when there are no
-/// curves.
-pub fn published_table(published: &[PublishedCurve], at: &[f64]) -> String {
+/// where a curve has a point, or at all its points when `at` is empty; then, per variant of
+/// `ours` (label and runs), the mean over its seeds of [`return_at`] that step and where it lies
+/// against the published band (`below band`, `in band`, `above band`; `—` with how many runs got
+/// there when not all did). Empty when there are no curves.
+pub fn published_table(
+    published: &[PublishedCurve],
+    at: &[f64],
+    ours: &[(&str, &[Run])],
+) -> String {
     if published.is_empty() {
         return String::new();
     }
-    let mut md = String::from(
-        "| published curve | step | return | band (as published) |\n|---|---:|---:|---:|\n",
-    );
+    let mut md = String::from("| published curve | step | return | band (as published) |");
+    for (label, _) in ours {
+        let _ = write!(md, " {label}: mean |");
+    }
+    md.push_str("\n|---|---:|---:|---:|");
+    md.push_str(&"---:|".repeat(ours.len()));
+    md.push('\n');
     for p in published {
         let steps: Vec<f64> = if at.is_empty() {
             p.steps.clone()
@@ -144,14 +156,35 @@ pub fn published_table(published: &[PublishedCurve], at: &[f64]) -> String {
             at.to_vec()
         };
         for step in steps {
-            let cell = match p.at(step) {
+            let point = p.at(step);
+            let cell = match point {
                 Some((mean, low, high)) => format!("{mean:.0} | {low:.0} – {high:.0}"),
                 None => "— | —".to_string(),
             };
-            let _ = writeln!(md, "| {} | {step:.0} | {cell} |", p.label);
+            let _ = write!(md, "| {} | {step:.0} | {cell} |", p.label);
+            for (_, runs) in ours {
+                let _ = write!(md, " {} |", against(runs, step, point));
+            }
+            md.push('\n');
         }
     }
     md
+}
+
+/// A variant's cell in [`published_table`]: its mean return at `step` and, when the curve has a
+/// point there, which side of the band it falls on.
+fn against(runs: &[Run], step: f64, point: Option<(f64, f64, f64)>) -> String {
+    let values: Vec<f64> = runs.iter().filter_map(|r| return_at(r, step)).collect();
+    if values.is_empty() || values.len() < runs.len() {
+        return format!("— ({}/{} there)", values.len(), runs.len());
+    }
+    let mean = values.iter().sum::<f64>() / values.len() as f64;
+    match point {
+        Some((_, low, _)) if mean < low => format!("{mean:.1} (below band)"),
+        Some((_, _, high)) if mean > high => format!("{mean:.1} (above band)"),
+        Some(_) => format!("{mean:.1} (in band)"),
+        None => format!("{mean:.1}"),
+    }
 }
 
 #[cfg(test)]
@@ -208,15 +241,38 @@ mod tests {
     fn table_quotes_points_only() {
         let c = parse("step,mean,low,high\n25000,600,360,810\n50000,1700,850,2550\n").unwrap();
         assert_eq!(
-            published_table(std::slice::from_ref(&c), &[25_000.0, 30_000.0]),
+            published_table(std::slice::from_ref(&c), &[25_000.0, 30_000.0], &[]),
             "| published curve | step | return | band (as published) |\n|---|---:|---:|---:|\n\
              | paper | 25000 | 600 | 360 – 810 |\n| paper | 30000 | — | — |\n"
         );
         assert!(
-            published_table(std::slice::from_ref(&c), &[])
+            published_table(std::slice::from_ref(&c), &[], &[])
                 .contains("| paper | 50000 | 1700 | 850 – 2550 |")
         );
-        assert_eq!(published_table(&[], &[25_000.0]), "");
+        assert_eq!(published_table(&[], &[25_000.0], &[]), "");
+    }
+
+    #[test]
+    fn each_variant_is_placed_against_the_band() {
+        let c = parse("step,mean,low,high\n25000,600,360,810\n50000,1700,850,2550\n").unwrap();
+        let run = |r25: f64, r50: f64| Run::from_curve(&[25_000.0, 50_000.0], &[r25, r50]);
+        // means at 25k: 300 (below), 600 (in), 1200 (above); at 50k 1900, 1900, and one run short
+        let low = [run(200.0, 1800.0), run(400.0, 2000.0)];
+        let level = [run(600.0, 1900.0)];
+        let high = [run(1200.0, 1900.0), Run::from_curve(&[25_000.0], &[1200.0])];
+        let ours: [(&str, &[Run]); 3] = [("low", &low), ("level", &level), ("high", &high)];
+        assert_eq!(
+            published_table(
+                std::slice::from_ref(&c),
+                &[25_000.0, 50_000.0, 60_000.0],
+                &ours
+            ),
+            "| published curve | step | return | band (as published) | low: mean | level: mean | high: mean |\n\
+             |---|---:|---:|---:|---:|---:|---:|\n\
+             | paper | 25000 | 600 | 360 – 810 | 300.0 (below band) | 600.0 (in band) | 1200.0 (above band) |\n\
+             | paper | 50000 | 1700 | 850 – 2550 | 1900.0 (in band) | 1900.0 (in band) | — (1/2 there) |\n\
+             | paper | 60000 | — | — | — (0/2 there) | — (0/1 there) | — (0/2 there) |\n"
+        );
     }
 
     #[test]
