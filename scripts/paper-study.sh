@@ -96,6 +96,23 @@ kernel_of() { # kernel_of RUN: the GEMM kernel the run's first stretch ran on (p
   awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i == "gemm") c = i } NR == 2 { print $c }' \
     "$1/provenance.csv"
 }
+# RUNS_ROOT/gemm-kernel, when it exists, names the kernel the study should run on here (one
+# name, as DEMBPO_GEMM_KERNEL takes it), written by hand after measuring: on a Zen 4, whose
+# 512-bit FMAs run as two 256-bit halves, avx2+fma trains a DEMBPO round 1–2 % faster than
+# avx512 (benches/RESULTS.md, 2026-12-24). Every kernel writes the same bytes, and the golden
+# run holds it to that; a kernel this CPU lacks, or one that writes other bytes, is passed over
+# with a warning. DEMBPO_GEMM_KERNEL set by the caller wins over the file, and the first start,
+# which records the golden run, does not read it.
+preferred_kernel_holds() {
+  preferred="$(tr -d '[:space:]' < "$runs/gemm-kernel")"
+  if DEMBPO_GEMM_KERNEL="$preferred" golden_sums "$scratch/preferred" > "$scratch/sha256.preferred" \
+    2> "$scratch/preferred.err" && same_sums "$scratch/sha256.preferred" "$runs/golden/sha256"; then
+    return 0
+  fi
+  echo "==> warning: $runs/gemm-kernel names '$preferred', on which the golden run fails or writes" \
+    "other bytes on this CPU; passing over it. $(head -n 1 "$scratch/preferred.err")" >&2
+  return 1
+}
 cpu_now="$(lscpu | sed -n 's/^Model name:[[:space:]]*//p' | head -n 1) ($(grep -qw avx512f /proc/cpuinfo && echo AVX-512 || echo no AVX-512))"
 scratch="$(mktemp -d)"
 trap 'rm -rf "$scratch"' EXIT
@@ -107,6 +124,9 @@ if [[ ! -f "$runs/golden/sha256" ]]; then
   kernel_of "$scratch/run" > "$runs/golden/kernel"
   mv "$runs/golden/sha256.new" "$runs/golden/sha256"
   echo "==> recorded the study binary's golden run on $cpu_now ($(cat "$runs/golden/kernel")) in $runs/golden/"
+elif [[ -z "${DEMBPO_GEMM_KERNEL:-}" && -s "$runs/gemm-kernel" ]] && preferred_kernel_holds; then
+  export DEMBPO_GEMM_KERNEL="$preferred"
+  echo "==> the golden run repeats its bytes on $cpu_now with DEMBPO_GEMM_KERNEL=$preferred, the kernel $runs/gemm-kernel names: the study runs on that kernel"
 else
   golden_sums "$scratch/run" > "$scratch/sha256"
   recorded_kernel="$(cat "$runs/golden/kernel" 2>/dev/null || true)"
