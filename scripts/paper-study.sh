@@ -96,15 +96,29 @@ kernel_of() { # kernel_of RUN: the GEMM kernel the run's first stretch ran on (p
   awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i == "gemm") c = i } NR == 2 { print $c }' \
     "$1/provenance.csv"
 }
-# RUNS_ROOT/gemm-kernel, when it exists, names the kernel the study should run on here (one
-# name, as DEMBPO_GEMM_KERNEL takes it), written by hand after measuring: on a Zen 4, whose
-# 512-bit FMAs run as two 256-bit halves, avx2+fma trains a DEMBPO round 1–2 % faster than
-# avx512 (benches/RESULTS.md, 2026-12-24). Every kernel writes the same bytes, and the golden
-# run holds it to that; a kernel this CPU lacks, or one that writes other bytes, is passed over
-# with a warning. DEMBPO_GEMM_KERNEL set by the caller wins over the file, and the first start,
-# which records the golden run, does not read it.
+# RUNS_ROOT/gemm-kernel, when it exists, names the kernel the study should run on (line 1, a
+# name as DEMBPO_GEMM_KERNEL takes it), written by hand after measuring, and the CPU it was
+# measured on (line 2, `family F model M` as /proc/cpuinfo gives them; without it the name
+# holds on any CPU). On a Zen 4, whose 512-bit FMAs run as two 256-bit halves, avx2+fma trains
+# a DEMBPO round 1–2 % faster than avx512 (benches/RESULTS.md, 2026-12-24). Every kernel writes
+# the same bytes, and the golden run holds it to that; a kernel measured on another CPU, one
+# this CPU lacks, or one that writes other bytes is passed over with a warning.
+# DEMBPO_GEMM_KERNEL set by the caller wins over the file, and the first start, which records
+# the golden run, does not read it.
+cpu_here() {
+  printf 'family %s model %s' \
+    "$(awk -F': ' '/^cpu family/ { print $2; exit }' /proc/cpuinfo)" \
+    "$(awk -F': ' '/^model\t/ { print $2; exit }' /proc/cpuinfo)"
+}
 preferred_kernel_holds() {
-  preferred="$(tr -d '[:space:]' < "$runs/gemm-kernel")"
+  preferred="$(sed -n 1p "$runs/gemm-kernel" | tr -d '[:space:]')"
+  local measured_on
+  measured_on="$(sed -n 2p "$runs/gemm-kernel")"
+  if [[ -n "$measured_on" && "$measured_on" != "$(cpu_here)" ]]; then
+    echo "==> $runs/gemm-kernel names '$preferred' for a CPU of $measured_on; this one is" \
+      "$(cpu_here): passing over it" >&2
+    return 1
+  fi
   if DEMBPO_GEMM_KERNEL="$preferred" golden_sums "$scratch/preferred" > "$scratch/sha256.preferred" \
     2> "$scratch/preferred.err" && same_sums "$scratch/sha256.preferred" "$runs/golden/sha256"; then
     return 0
