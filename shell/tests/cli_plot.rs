@@ -146,6 +146,11 @@ fn statistics_at_steps_and_thresholds() {
         table.contains("| mbpo | 2 | 805.0 [800.0, 810.0] | — | 402.5 [400.0, 405.0] | — (0/2 there) | 7000 (2/2) | not reached (0/2) |"),
         "{table}"
     );
+    // the step each seed's own curve first reaches each return, over seeds
+    assert!(
+        table.contains("| variant | seeds | first step a seed reaches 500, mean [95 % CI] | first step a seed reaches 1000, mean [95 % CI] |\n|---|---:|---:|---:|\n| dembpo | 2 | 5000.0 [5000.0, 5000.0] | 10000.0 [10000.0, 10000.0] |\n| mbpo | 2 | 7000.0 [7000.0, 7000.0] | — (0/2 there) |"),
+        "{table}"
+    );
     // every seed at 5000, the step both variants reached: one column (return, then area), two
     // lines a panel, in the curves' colours (dembpo blue, mbpo vermilion)
     let strips = exp.join("equal-steps.png");

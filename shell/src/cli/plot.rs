@@ -13,7 +13,7 @@ use dembpo::report::model_figures::{run_figures, study_episode_ends};
 use dembpo::report::plot::{Reference, learning_curves_png};
 use dembpo::report::published::{PublishedCurve, published_table};
 use dembpo::report::runs::{Until, collect, cut_at};
-use dembpo::report::stats::{area_table, statistics_table};
+use dembpo::report::stats::{area_table, reaching_table, statistics_table};
 use dembpo::report::strip_plot::equal_steps_png;
 
 #[derive(Debug, Args)]
@@ -106,6 +106,12 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
     );
     if !args.at.is_empty() {
         table = format!("{table}\n{}", area_table(&curves, &runs, &args.at));
+    }
+    if !args.thresholds.is_empty() {
+        table = format!(
+            "{table}\n{}",
+            reaching_table(&curves, &runs, &args.thresholds)
+        );
     }
     let labelled: Vec<(&str, &[_])> = groups
         .iter()

@@ -146,28 +146,62 @@ fn over_seeds(runs: &[Run], value: impl Fn(&Run) -> Option<f64>) -> String {
     format!("{m:.1} [{lo:.1}, {hi:.1}]")
 }
 
-/// The area table: per variant, for each step of `at`, [`auc_until`] that step as its mean
-/// with a 95 % bootstrap interval over seeds (`—` with how many runs got there when not all
-/// did); empty without steps. `runs[i]` are the runs of `curves[i]`.
-pub fn area_table(curves: &[Curve], runs: &[&[Run]], at: &[f64]) -> String {
-    if at.is_empty() {
+/// One value of each run per column, in Markdown: per variant and column, [`over_seeds`] of the
+/// column's value. Empty without columns.
+type Column = (String, Box<dyn Fn(&Run) -> Option<f64>>);
+fn seed_table(curves: &[Curve], runs: &[&[Run]], columns: &[Column]) -> String {
+    if columns.is_empty() {
         return String::new();
     }
     let mut out = String::from("| variant | seeds |");
-    for s in at {
-        let _ = write!(out, " mean return to {s:.0} (AUC) [95 % CI] |");
+    for (head, _) in columns {
+        let _ = write!(out, " {head} |");
     }
     out.push_str("\n|---|---:|");
-    out.push_str(&"---:|".repeat(at.len()));
+    out.push_str(&"---:|".repeat(columns.len()));
     out.push('\n');
     for (c, runs) in curves.iter().zip(runs) {
         let _ = write!(out, "| {} | {} |", c.label, c.seeds);
-        for &s in at {
-            let _ = write!(out, " {} |", over_seeds(runs, |r| auc_until(r, s)));
+        for (_, value) in columns {
+            let _ = write!(out, " {} |", over_seeds(runs, value));
         }
         out.push('\n');
     }
     out
+}
+
+/// The area table: per variant, for each step of `at`, [`auc_until`] that step as its mean
+/// with a 95 % bootstrap interval over seeds (`—` with how many runs got there when not all
+/// did); empty without steps. `runs[i]` are the runs of `curves[i]`.
+pub fn area_table(curves: &[Curve], runs: &[&[Run]], at: &[f64]) -> String {
+    let columns: Vec<Column> = at
+        .iter()
+        .map(|&s| -> Column {
+            (
+                format!("mean return to {s:.0} (AUC) [95 % CI]"),
+                Box::new(move |r: &Run| auc_until(r, s)),
+            )
+        })
+        .collect();
+    seed_table(curves, runs, &columns)
+}
+
+/// The reaching table: per variant, for each return of `thresholds`, the first evaluation step
+/// at which each seed's own curve reaches it, as their mean with a 95 % bootstrap interval
+/// (`—` with how many seeds reach it when not all do: a mean over those alone would flatter the
+/// variant). The statistics table's "steps to" column is where the *mean* curve first gets
+/// there, which one seed's high evaluation can bring forward. Empty without thresholds.
+pub fn reaching_table(curves: &[Curve], runs: &[&[Run]], thresholds: &[f64]) -> String {
+    let columns: Vec<Column> = thresholds
+        .iter()
+        .map(|&t| -> Column {
+            (
+                format!("first step a seed reaches {t:.0}, mean [95 % CI]"),
+                Box::new(move |r: &Run| first_reaching(&r.steps, &r.returns, t)),
+            )
+        })
+        .collect();
+    seed_table(curves, runs, &columns)
 }
 
 #[cfg(test)]
@@ -249,6 +283,29 @@ mod tests {
         // y at 2000: 0 and (30 + 70) / 2 = 50
         assert_eq!(lines[3], "| y | 2 | 15.0 [0.0, 30.0] | 25.0 [0.0, 50.0] |");
         assert_eq!(area_table(&curves, &[], &[]), "");
+    }
+
+    #[test]
+    fn each_seed_reaches_a_return_on_its_own_curve() {
+        // x's seeds reach 100 at 1000 and 2000; the mean curve (50, 100, 100) gets there at 2000
+        let early = run(&[1000.0, 2000.0, 3000.0], &[100.0, 100.0, 100.0]);
+        let late = run(&[1000.0, 2000.0, 3000.0], &[0.0, 100.0, 100.0]);
+        let never = run(&[1000.0, 2000.0, 3000.0], &[0.0, 10.0, 20.0]);
+        let curves = [
+            Curve::from_runs("x", &[early.clone(), late.clone()]),
+            Curve::from_runs("y", &[early.clone(), never.clone()]),
+        ];
+        let t = reaching_table(
+            &curves,
+            &[&[early.clone(), late], &[early, never]],
+            &[100.0],
+        );
+        assert_eq!(
+            t,
+            "| variant | seeds | first step a seed reaches 100, mean [95 % CI] |\n|---|---:|---:|\n\
+             | x | 2 | 1500.0 [1000.0, 2000.0] |\n| y | 2 | — (1/2 there) |\n"
+        );
+        assert_eq!(reaching_table(&curves, &[], &[]), "");
     }
 
     #[test]
