@@ -11,7 +11,7 @@ use std::path::Path;
 use super::ReportError;
 use super::csv_table::Table;
 use super::runs::Run;
-use super::stats::return_at;
+use super::stats::{every_seed, mean_ci95, return_at};
 
 /// The columns a published-curve file must have, in any order.
 pub const COLUMNS: [&str; 4] = ["step", "mean", "low", "high"];
@@ -174,11 +174,11 @@ pub fn published_table(
 /// A variant's cell in [`published_table`]: its mean return at `step` and, when the curve has a
 /// point there, which side of the band it falls on.
 fn against(runs: &[Run], step: f64, point: Option<(f64, f64, f64)>) -> String {
-    let values: Vec<f64> = runs.iter().filter_map(|r| return_at(r, step)).collect();
-    if values.is_empty() || values.len() < runs.len() {
-        return format!("— ({}/{} there)", values.len(), runs.len());
-    }
-    let mean = values.iter().sum::<f64>() / values.len() as f64;
+    let values = match every_seed(runs, |r| return_at(r, step)) {
+        Ok(values) => values,
+        Err(cell) => return cell,
+    };
+    let mean = mean_ci95(&values).0;
     match point {
         Some((_, low, _)) if mean < low => format!("{mean:.1} (below band)"),
         Some((_, _, high)) if mean > high => format!("{mean:.1} (above band)"),

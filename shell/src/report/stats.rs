@@ -135,15 +135,29 @@ pub fn statistics_table(
     out
 }
 
-/// A table cell: the mean of `value` over `runs` with its 95 % bootstrap interval, or `—` with
-/// how many runs have a value when not all do (a run that did not train that far).
-fn over_seeds(runs: &[Run], value: impl Fn(&Run) -> Option<f64>) -> String {
+/// `value` of every run, or the table cell that says how many runs have one when not all do
+/// (a run that did not train that far): `— (k/n there)`.
+pub(super) fn every_seed(
+    runs: &[Run],
+    value: impl Fn(&Run) -> Option<f64>,
+) -> Result<Vec<f64>, String> {
     let vals: Vec<f64> = runs.iter().filter_map(value).collect();
-    if vals.len() < runs.len() {
-        return format!("— ({}/{} there)", vals.len(), runs.len());
+    if vals.is_empty() || vals.len() < runs.len() {
+        return Err(format!("— ({}/{} there)", vals.len(), runs.len()));
     }
-    let (m, lo, hi) = mean_ci95(&vals);
-    format!("{m:.1} [{lo:.1}, {hi:.1}]")
+    Ok(vals)
+}
+
+/// A table cell: the mean of `value` over `runs` with its 95 % bootstrap interval, or
+/// [`every_seed`]'s cell when not all runs have one.
+fn over_seeds(runs: &[Run], value: impl Fn(&Run) -> Option<f64>) -> String {
+    match every_seed(runs, value) {
+        Ok(vals) => {
+            let (m, lo, hi) = mean_ci95(&vals);
+            format!("{m:.1} [{lo:.1}, {hi:.1}]")
+        }
+        Err(cell) => cell,
+    }
 }
 
 /// One value of each run per column, in Markdown: per variant and column, [`over_seeds`] of the
