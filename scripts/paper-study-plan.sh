@@ -7,19 +7,18 @@
 # with that budget). `paper_study_folders` prints each folder once, in the order first reached.
 #
 # The order:
-#   1. Hopper-v5, 3 seeds, every variant to 25 000 steps, one experiment per variant:
-#        sac, dembpo, dembpo-forward-only, mbpo, bmpo             → hopper-<variant>
-#      (first what no earlier attempt had measured: the run folders have gone with the machine
-#      twice; dembpo came second since 7f81819 changed its rollouts)
-#   2. mbpo to 100 000 — issue 19's first item, MBPO's published Hopper curve, before the others
+#   1. mbpo to 100 000 — issue 19's first item, MBPO's published Hopper curve, before the others
 #      go further: a shortfall there is a bug in the machinery every variant shares until shown
 #      otherwise, and would void the others' later runs. One stage, not 50 000 then 100 000:
 #      nothing runs between the two, and a stage's end leaves a core idle while its last run
-#      finishes alone (the study of 2026-12-24 ran a 50 000 stage first; the next start raises
-#      it to 100 000, to the same bytes)
-#   3. sac, dembpo, dembpo-forward-only and bmpo to 50 000, then to 100 000
-#   4. sac, seed 0, to 300 000 (the paper's longer budget)      → sac-Hopper-v5-300k
-#   5. Walker2d-v5, 2 seeds, to 25 000, then 50 000:
+#      finishes alone
+#   2. sac, dembpo, dembpo-forward-only and bmpo to 50 000, then to 100 000; one experiment
+#      per variant, Hopper-v5, 3 seeds                          → hopper-<variant>
+#      (no 25 000 stage first: results/paper-hopper holds all five at 25 000 from the study's
+#      third start, whose run folders went with the machine before the session of 2026-12-24
+#      19:28 UTC, and runs that pass 25 000 on their way write those bytes again)
+#   3. sac, seed 0, to 300 000 (the paper's longer budget)      → sac-Hopper-v5-300k
+#   4. Walker2d-v5, 2 seeds, to 25 000, then 50 000:
 #        the ablation (mbpo, dembpo-no-constraint, dembpo-forward-only, dembpo)
 #                                                                → ablation-Walker2d-v5
 #        the weighting study, constant λ = 0.5 and inverted λ     → weighting-Walker2d-v5
@@ -32,7 +31,6 @@ paper_study_plan() {
     [[ "$2" == dembpo-forward-only ]] && kind=ablation
     echo "$1 hopper-$2 $kind ${hopper[*]} --only $2"
   }
-  for v in sac dembpo dembpo-forward-only mbpo bmpo; do hopper_stage 25000 "$v"; done
   hopper_stage 100000 mbpo
   for steps in 50000 100000; do
     for v in sac dembpo dembpo-forward-only bmpo; do hopper_stage "$steps" "$v"; done

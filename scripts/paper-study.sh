@@ -6,8 +6,8 @@
 #
 # The study goes in budget stages, in the order scripts/paper-study-plan.sh lists (read once, at
 # the start): mostly breadth first, so that whenever it stops the variants have been run to the
-# same steps, except that MBPO goes to 100 000 steps on Hopper-v5 before the others go past
-# 25 000, since the reproduction of its published curve is what the rest is built on. Each stage
+# same steps, except that MBPO goes to 100 000 steps on Hopper-v5 first, since the reproduction
+# of its published curve is what the rest is built on. Each stage
 # takes every run of an experiment to the stage's budget (`dembpo experiment` with a larger
 # --steps trains finished runs on from their ends, to the bytes of runs started with that budget).
 #   Hopper-v5, 3 seeds, one experiment per variant         → RUNS_ROOT/hopper-<variant>
