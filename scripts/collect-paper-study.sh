@@ -2,7 +2,7 @@
 # Collects issue 19's study (scripts/paper-study.sh) into results/, one comparison per folder,
 # with its tables and curves:
 #
-#   scripts/collect-paper-study.sh [RUNS_ROOT]       (default /work/runs)
+#   scripts/collect-paper-study.sh [--replace] [RUNS_ROOT]       (default /work/runs)
 #
 #   results/paper-hopper/               dembpo, mbpo, bmpo, sac and dembpo-forward-only
 #                                       (RUNS_ROOT/hopper-<variant>)
@@ -15,10 +15,17 @@
 # Each goes through scripts/collect-results.sh (small files only, never checkpoints or weights),
 # so scripts/replot-results.sh regenerates it from results/ alone. An experiment not started yet
 # is passed over; a study collected while its runs are going is partial, and the next
-# collection replaces its files. Returns are quoted at the study's stages (25k, 50k, 100k on
+# collection replaces its files — unless a run is behind what results/ holds of it (a lost run
+# started again), which leaves that copy as it is, or is not the same run, which stops the
+# collection; --replace goes to scripts/collect-results.sh. Returns are quoted at the study's stages (25k, 50k, 100k on
 # Hopper; 25k, 50k on Walker2d); a stage not reached yet reads "—".
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+replace=()
+if [[ "${1:-}" == "--replace" ]]; then
+  replace=(--replace)
+  shift
+fi
 runs="${1:-/work/runs}"
 if [[ ! -d "$runs" ]]; then
   echo "error: $runs is not a folder" >&2
@@ -47,7 +54,7 @@ collect() {
     return
   fi
   echo "==> $study"
-  "$root/scripts/collect-results.sh" "$dir" "$study" --title "$title" "$@"
+  "$root/scripts/collect-results.sh" "${replace[@]}" "$dir" "$study" --title "$title" "$@"
 }
 
 hopper_mbpo="MBPO, authors' runs (Hopper-v2)=results/published/mbpo-hopper-v2.csv"
