@@ -78,14 +78,14 @@ for run in "${runs[@]}"; do
     for f in eval.csv progress.csv model.csv; do
       [[ -f "$dest/$rel/$f" && -f "$run/$f" ]] || continue
       if ! line="$(same_prefix "$dest/$rel/$f" "$run/$f")"; then
-        echo "error: $run/$f and results/$study/$rel/$f differ at line $line: they are not the same run; collect with --replace to replace what results/ holds" >&2
+        echo "error: $(readlink -f "$run")/$f and results/$study/$rel/$f differ at line $line: they are not the same run; collect with --replace to replace what results/ holds" >&2
         exit 3
       fi
     done
     kept="$(($(lines "$dest/$rel/eval.csv") - 1))"
     found="$(($(lines "$run/eval.csv") - 1))"
     if ((found < kept)); then
-      echo "kept results/$study/$rel ($kept evaluations): $run has $found so far, the same bytes as far as it goes"
+      echo "kept results/$study/$rel ($kept evaluations): $(readlink -f "$run") has $found so far, the same bytes as far as it goes"
       continue
     fi
   fi
