@@ -11,7 +11,7 @@ use std::path::Path;
 use super::ReportError;
 use super::csv_table::Table;
 use super::runs::Run;
-use super::stats::{every_seed, mean_ci95, return_at};
+use super::stats::{every_seed, mean, return_at};
 
 /// The columns a published-curve file must have, in any order.
 pub const COLUMNS: [&str; 4] = ["step", "mean", "low", "high"];
@@ -178,7 +178,7 @@ fn against(runs: &[Run], step: f64, point: Option<(f64, f64, f64)>) -> String {
         Ok(values) => values,
         Err(cell) => return cell,
     };
-    let mean = mean_ci95(&values).0;
+    let mean = mean(&values);
     match point {
         Some((_, low, _)) if mean < low => format!("{mean:.1} (below band)"),
         Some((_, _, high)) if mean > high => format!("{mean:.1} (above band)"),

@@ -21,6 +21,11 @@ pub const RESAMPLES: usize = 10_000;
 /// or two middle values and says nothing the mean does not).
 pub const IQM_MIN_SEEDS: usize = 5;
 
+/// The mean of `xs` (NaN when empty): [`mean_ci95`]'s point estimate, without the bootstrap.
+pub fn mean(xs: &[f64]) -> f64 {
+    xs.iter().sum::<f64>() / xs.len() as f64
+}
+
 /// Mean of `xs` and its 95 % percentile bootstrap interval `(mean, low, high)`; NaNs for no
 /// values.
 pub fn mean_ci95(xs: &[f64]) -> (f64, f64, f64) {
@@ -28,7 +33,7 @@ pub fn mean_ci95(xs: &[f64]) -> (f64, f64, f64) {
         return (f64::NAN, f64::NAN, f64::NAN);
     }
     let n = xs.len();
-    let mean = xs.iter().sum::<f64>() / n as f64;
+    let mean = mean(xs);
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
     let mut means: Vec<f64> = (0..RESAMPLES)
         .map(|_| (0..n).map(|_| xs[rng.random_range(0..n)]).sum::<f64>() / n as f64)
